@@ -1,0 +1,67 @@
+//! The `aquadepth` command line: the same library calls as the server, offline.
+//!
+//! One file per subcommand; each defines its own arguments and a `run` function.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+pub mod bench_depth;
+pub mod bench_enhance;
+pub mod depth;
+pub mod enhance;
+pub mod evaluate;
+pub mod openapi;
+pub mod serve;
+
+#[derive(Debug, Parser)]
+#[command(name = "aquadepth", version, about = "Underwater image enhancement, depth estimation and depth evaluation")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the HTTP service.
+    Serve(crate::config::ServeConfig),
+    /// Enhance one image file.
+    Enhance(enhance::EnhanceArgs),
+    /// Estimate depth for one image file.
+    Depth(depth::DepthArgs),
+    /// Score depth maps against ground truth (one pair, or a whole dataset folder).
+    Evaluate(evaluate::EvaluateArgs),
+    /// Measure per-frame cost in-process; prints one JSON line.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Print the OpenAPI document.
+    Openapi(openapi::OpenapiArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Decode, enhance and encode one image repeatedly.
+    Enhance(bench_enhance::BenchEnhanceArgs),
+    /// Run the depth pipeline on one image repeatedly.
+    Depth(bench_depth::BenchDepthArgs),
+}
+
+/// Parse the command line, run the subcommand, and turn errors into a message and exit code 1.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Serve(cfg) => serve::run(cfg),
+        Command::Enhance(args) => enhance::run(args),
+        Command::Depth(args) => depth::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
+        Command::Bench(BenchCommand::Enhance(args)) => bench_enhance::run(args),
+        Command::Bench(BenchCommand::Depth(args)) => bench_depth::run(args),
+        Command::Openapi(args) => openapi::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

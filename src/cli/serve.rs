@@ -1,0 +1,5 @@
+//! `aquadepth serve`.
+
+pub fn run(_cfg: crate::config::ServeConfig) -> anyhow::Result<()> {
+    anyhow::bail!("not implemented yet")
+}

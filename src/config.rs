@@ -1,0 +1,101 @@
+//! Server configuration: every setting is a command-line flag with an `AQUADEPTH_*`
+//! environment variable (flag wins over variable, variable over default).
+//!
+//! The defaults fill the machine without oversubscribing it: `workers` and `intra_threads`
+//! are derived from the number of cores when left unset (see [`ServeConfig::resolved`]).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+/// `aquadepth serve` settings.
+#[derive(Debug, Clone, clap::Args, serde::Serialize)]
+pub struct ServeConfig {
+    /// Address to listen on.
+    #[arg(long, env = "AQUADEPTH_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+
+    /// ONNX models to load: manifest files or model folders, comma-separated. When unset, the
+    /// repository's `models/prior` is loaded if ONNX Runtime is present.
+    #[arg(long, env = "AQUADEPTH_MODELS", value_delimiter = ',')]
+    pub models: Vec<PathBuf>,
+
+    /// Model used when a request names none (`prior` when unset).
+    #[arg(long, env = "AQUADEPTH_DEFAULT_MODEL")]
+    pub default_model: Option<String>,
+
+    /// Worker threads per pool (the CPU pool and each model's session pool). Default: the
+    /// number of cores divided by `intra_threads`.
+    #[arg(long, env = "AQUADEPTH_WORKERS")]
+    pub workers: Option<usize>,
+
+    /// Queue capacity per pool: jobs waiting beyond the running ones. A full queue answers 503.
+    #[arg(long, env = "AQUADEPTH_QUEUE_CAPACITY", default_value_t = 32)]
+    pub queue_capacity: usize,
+
+    /// ONNX Runtime intra-op threads per session (default 1).
+    #[arg(long, env = "AQUADEPTH_INTRA_THREADS")]
+    pub intra_threads: Option<usize>,
+
+    /// Largest dynamic batch gathered into one inference run (1 disables batching).
+    #[arg(long, env = "AQUADEPTH_MAX_BATCH", default_value_t = 1)]
+    pub max_batch: usize,
+
+    /// How long a session waits for more jobs to fill a batch, in microseconds.
+    #[arg(long, env = "AQUADEPTH_BATCH_WAIT_US", default_value_t = 2000)]
+    pub batch_wait_us: u64,
+
+    /// A job that waited longer than this in a queue is answered 504 without running.
+    #[arg(long, env = "AQUADEPTH_QUEUE_TIMEOUT_MS", default_value_t = 30_000)]
+    pub queue_timeout_ms: u64,
+
+    /// Largest request body accepted (413 beyond). The default fits a 4K 16-bit PNG.
+    #[arg(long, env = "AQUADEPTH_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
+    pub max_body_bytes: usize,
+
+    /// Largest decoded image, in pixels (422 beyond). Default: 8K UHD (7680×4320).
+    #[arg(long, env = "AQUADEPTH_MAX_PIXELS", default_value_t = 7680 * 4320)]
+    pub max_pixels: u64,
+
+    /// File of accepted bearer tokens, one per line (`#` comments). When set, every route but
+    /// `/healthz` and `/readyz` requires `Authorization: Bearer <token>`.
+    #[arg(long, env = "AQUADEPTH_API_KEYS_FILE")]
+    pub api_keys_file: Option<PathBuf>,
+
+    /// Log format.
+    #[arg(long, env = "AQUADEPTH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+
+    /// Seconds that queued and running work gets to finish after SIGTERM/SIGINT.
+    #[arg(long, env = "AQUADEPTH_SHUTDOWN_GRACE_S", default_value_t = 25)]
+    pub shutdown_grace_s: u64,
+}
+
+/// Number of cores this process may use.
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// Pool sizing after defaults are filled in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct PoolSizing {
+    pub workers: usize,
+    pub intra_threads: usize,
+}
+
+impl ServeConfig {
+    /// Workers × intra-op threads = cores unless the user says otherwise.
+    pub fn resolved(&self) -> PoolSizing {
+        let cores = available_cores();
+        let intra_threads = self.intra_threads.unwrap_or(1).max(1);
+        let workers = self.workers.unwrap_or((cores / intra_threads).max(1)).max(1);
+        PoolSizing { workers, intra_threads }
+    }
+}

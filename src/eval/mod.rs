@@ -1,0 +1,1 @@
+//! Depth evaluation (SPEC §3): metrics, alignment, and the dataset runner behind Table I.

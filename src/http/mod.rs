@@ -1,0 +1,1 @@
+//! The HTTP layer (SPEC §4): a thin axum router over [`crate::pipeline`].

@@ -1,0 +1,20 @@
+//! aquadepth: colour restoration, depth estimation and depth evaluation for underwater
+//! camera frames, served over HTTP and usable from the command line.
+//!
+//! Dependencies point one way:
+//! `enhance`, `depth`, `eval` (pure mathematics over buffers, no I/O, no async) ←
+//! `codec` (bytes ↔ buffers, under limits) ← `engine` (ONNX Runtime, manifests, bounded pools) ←
+//! `pipeline` (the operations the CLI and the server share) ← `http`, `cli`.
+
+pub mod cli;
+pub mod codec;
+pub mod config;
+pub mod depth;
+pub mod engine;
+pub mod enhance;
+pub mod error;
+pub mod eval;
+pub mod http;
+pub mod pipeline;
+
+pub use error::ErrorKind;

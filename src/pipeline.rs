@@ -1,0 +1,1 @@
+//! The operations the CLI and the server share: decode → enhance → depth → refine → encode.
