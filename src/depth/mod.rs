@@ -11,8 +11,16 @@ pub struct DepthMap {
 
 impl DepthMap {
     pub fn new(width: u32, height: u32, data: Vec<f32>) -> Self {
-        assert_eq!(data.len(), width as usize * height as usize, "DepthMap size mismatch");
-        DepthMap { width, height, data }
+        assert_eq!(
+            data.len(),
+            width as usize * height as usize,
+            "DepthMap size mismatch"
+        );
+        DepthMap {
+            width,
+            height,
+            data,
+        }
     }
 
     /// Smallest and largest finite value (None when there is none).
