@@ -4,5 +4,5 @@
 # Extra arguments go to `aquadepth serve` (see `aquadepth serve --help`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/install-ort.sh >/dev/null
+eval "$(scripts/install-ort.sh)"
 exec cargo run --release --quiet -- serve "$@"

@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-scripts/install-ort.sh
+eval "$(scripts/install-ort.sh)"
 command -v cargo-nextest >/dev/null 2>&1 || cargo install cargo-nextest --locked
 
 # Deployment files: hadolint, yamllint and Kubernetes schema validation (no Docker engine needed).
