@@ -1,5 +1,32 @@
 //! Codecs, in one place: image bytes → 8-bit RGB under explicit limits, images and depth maps
 //! → bytes, and depth/mask readers for evaluation.
+//!
+//! Decisions (where SPEC is silent):
+//! - **Sniffing**: the format always comes from the magic bytes, never from a file name or a
+//!   `Content-Type`; anything else is [`CodecError::Unsupported`] (415) with a message naming
+//!   what was wrong ("truncated PNG", "not a PNG/JPEG/TIFF/WebP image: the data looks like
+//!   text", ...).
+//! - **Limits first**: PNG's IHDR and JPEG's frame header are parsed by hand, other headers by
+//!   the decoder, and the size is checked against [`DecodeLimits`] before any pixel buffer is
+//!   allocated ([`CodecError::TooLarge`], 422). `image::Limits` (width, height, allocation)
+//!   are passed to the decoder as well. Decoding runs inside `catch_unwind`.
+//! - **Truncation**: a JPEG must reach its end-of-image marker (the JPEG decoder would
+//!   otherwise fill a cut-off scan with grey and succeed); a PNG that fails and lacks IEND is
+//!   reported as truncated.
+//! - **8-bit RGB**: gray is expanded, alpha is dropped (not composited), 16-bit samples are
+//!   rounded: `round(v·255/65535)`; float TIFF samples are clamped to [0, 1]. The EXIF/TIFF
+//!   orientation tag is applied, because outputs carry no metadata.
+//! - **Image encoding**: PNG with `fdeflate`'s fast level and adaptive filters
+//!   ([`PNG_COMPRESSION`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
+
+mod decode;
+mod encode;
+mod sniff;
+
+pub use encode::{JPEG_QUALITY, PNG_COMPRESSION, PNG_FILTER};
+
+use std::path::Path;
+use std::str::FromStr;
 
 use crate::depth::DepthMap;
 use image::RgbImage;
@@ -16,7 +43,10 @@ pub struct DecodeLimits {
 
 impl Default for DecodeLimits {
     fn default() -> Self {
-        DecodeLimits { max_pixels: 7680 * 4320, max_alloc_bytes: 1 << 30 }
+        DecodeLimits {
+            max_pixels: 7680 * 4320,
+            max_alloc_bytes: 1 << 30,
+        }
     }
 }
 
@@ -35,6 +65,13 @@ pub enum CodecError {
     /// Encoding failed (an internal fault).
     #[error("encoding failed: {0}")]
     Encode(String),
+    /// A caller-supplied parameter is invalid (e.g. a non-positive `gt_scale`, an unknown
+    /// format name).
+    #[error("{0}")]
+    BadParameter(String),
+    /// A file could not be read (CLI convenience readers only).
+    #[error("{0}")]
+    Io(String),
 }
 
 impl CodecError {
@@ -44,6 +81,7 @@ impl CodecError {
             CodecError::Unsupported(_) => UnsupportedMedia,
             CodecError::TooLarge(_) | CodecError::Unusable(_) => Unprocessable,
             CodecError::Encode(_) => Internal,
+            CodecError::BadParameter(_) | CodecError::Io(_) => BadParameter,
         }
     }
 }
@@ -62,6 +100,76 @@ pub enum ImageFormat {
     Jpeg,
 }
 
+impl ImageFormat {
+    /// The name used in query strings and flags.
+    pub fn name(self) -> &'static str {
+        match self {
+            ImageFormat::Png => "png",
+            ImageFormat::Jpeg => "jpeg",
+        }
+    }
+
+    /// The MIME type of the encoded bytes.
+    pub fn content_type(self) -> &'static str {
+        match self {
+            ImageFormat::Png => "image/png",
+            ImageFormat::Jpeg => "image/jpeg",
+        }
+    }
+
+    /// The usual file extension, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            ImageFormat::Png => "png",
+            ImageFormat::Jpeg => "jpg",
+        }
+    }
+
+    /// The format an output path asks for by its extension (`.png`, `.jpg`, `.jpeg`; any case).
+    pub fn from_extension(path: impl AsRef<Path>) -> Option<ImageFormat> {
+        let ext = path.as_ref().extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "png" => Some(ImageFormat::Png),
+            "jpg" | "jpeg" => Some(ImageFormat::Jpeg),
+            _ => None,
+        }
+    }
+
+    /// The format a MIME type names (`image/png`, `image/jpeg`; parameters ignored).
+    pub fn from_content_type(mime: &str) -> Option<ImageFormat> {
+        let essence = mime
+            .split(';')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_ascii_lowercase();
+        match essence.as_str() {
+            "image/png" => Some(ImageFormat::Png),
+            "image/jpeg" | "image/jpg" => Some(ImageFormat::Jpeg),
+            _ => None,
+        }
+    }
+}
+
+impl FromStr for ImageFormat {
+    type Err = CodecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "png" => Ok(ImageFormat::Png),
+            "jpeg" | "jpg" => Ok(ImageFormat::Jpeg),
+            _ => Err(CodecError::BadParameter(format!(
+                "unknown image format {s:?}: expected one of png, jpeg"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for ImageFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Depth encodings (SPEC §2 table).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -72,27 +180,119 @@ pub enum DepthFormat {
     Colormap,
 }
 
-/// Decode PNG/JPEG/TIFF/WebP bytes into 8-bit RGB under `limits`.
-pub fn decode_rgb8(bytes: &[u8], limits: &DecodeLimits) -> Result<RgbImage, CodecError> {
-    let _ = (bytes, limits);
-    todo!()
+impl DepthFormat {
+    /// Every format, in the order error messages list them.
+    pub const ALL: [DepthFormat; 4] = [
+        DepthFormat::Png16,
+        DepthFormat::Exr,
+        DepthFormat::Npy,
+        DepthFormat::Colormap,
+    ];
+
+    /// The name used in query strings and flags.
+    pub fn name(self) -> &'static str {
+        match self {
+            DepthFormat::Png16 => "png16",
+            DepthFormat::Exr => "exr",
+            DepthFormat::Npy => "npy",
+            DepthFormat::Colormap => "colormap",
+        }
+    }
+
+    /// The MIME type of the encoded bytes.
+    pub fn content_type(self) -> &'static str {
+        match self {
+            DepthFormat::Png16 | DepthFormat::Colormap => "image/png",
+            DepthFormat::Exr => "image/x-exr",
+            DepthFormat::Npy => "application/x-npy",
+        }
+    }
+
+    /// The usual file extension, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            DepthFormat::Png16 | DepthFormat::Colormap => "png",
+            DepthFormat::Exr => "exr",
+            DepthFormat::Npy => "npy",
+        }
+    }
+
+    /// The format an output path implies: `.png` → png16, `.exr`, `.npy` (any case). A
+    /// colour-mapped PNG has to be asked for by name.
+    pub fn from_extension(path: impl AsRef<Path>) -> Option<DepthFormat> {
+        let ext = path.as_ref().extension()?.to_str()?.to_ascii_lowercase();
+        match ext.as_str() {
+            "png" => Some(DepthFormat::Png16),
+            "exr" => Some(DepthFormat::Exr),
+            "npy" => Some(DepthFormat::Npy),
+            _ => None,
+        }
+    }
 }
 
-/// Encode an 8-bit RGB image.
+impl FromStr for DepthFormat {
+    type Err = CodecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let lower = s.to_ascii_lowercase();
+        DepthFormat::ALL
+            .into_iter()
+            .find(|f| f.name() == lower)
+            .ok_or_else(|| {
+                CodecError::BadParameter(format!(
+                    "unknown depth format {s:?}: expected one of png16, exr, npy, colormap"
+                ))
+            })
+    }
+}
+
+impl std::fmt::Display for DepthFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Decode PNG/JPEG/TIFF/WebP bytes into 8-bit RGB under `limits`.
+///
+/// The format is sniffed from the bytes. Gray is expanded, alpha dropped, 16-bit samples
+/// rounded (`round(v·255/65535)`), the orientation tag applied. Errors: not an image, corrupt
+/// or truncated, zero-size → [`CodecError::Unsupported`]; over `limits` →
+/// [`CodecError::TooLarge`], decided from the header before pixel memory is allocated.
+pub fn decode_rgb8(bytes: &[u8], limits: &DecodeLimits) -> Result<RgbImage, CodecError> {
+    decode::decode_rgb8(bytes, limits)
+}
+
+/// Read an image file with [`decode_rgb8`] (CLI convenience); files larger than the
+/// allocation limit are refused before they are read.
+pub fn read_rgb8_file(
+    path: impl AsRef<Path>,
+    limits: &DecodeLimits,
+) -> Result<RgbImage, CodecError> {
+    let bytes = read_file(path.as_ref(), limits)?;
+    decode_rgb8(&bytes, limits)
+}
+
+/// Encode an 8-bit RGB image: PNG (fast DEFLATE, adaptive filters) or JPEG (quality 90).
 pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, CodecError> {
-    let _ = (img, format);
-    todo!()
+    encode::encode_image(img, format)
 }
 
 /// Encode a depth map; `range_max` is the png16 scale (`u16 = round(clamp(d / range_max, 0, 1)·65535)`).
-pub fn encode_depth(map: &DepthMap, format: DepthFormat, range_max: f32) -> Result<Vec<u8>, CodecError> {
+pub fn encode_depth(
+    map: &DepthMap,
+    format: DepthFormat,
+    range_max: f32,
+) -> Result<Vec<u8>, CodecError> {
     let _ = (map, format, range_max);
     todo!()
 }
 
 /// Read a depth map or ground truth (16-bit PNG × `gt_scale`, 8-bit PNG / 255, float32 TIFF,
 /// OpenEXR, `.npy`), sniffing the format from the bytes.
-pub fn decode_depth(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+pub fn decode_depth(
+    bytes: &[u8],
+    gt_scale: f64,
+    limits: &DecodeLimits,
+) -> Result<DepthMap, CodecError> {
     let _ = (bytes, gt_scale, limits);
     todo!()
 }
@@ -105,8 +305,22 @@ pub struct Mask {
     pub valid: Vec<bool>,
 }
 
-/// Read an 8-bit mask image.
+/// Read a mask image (PNG/JPEG/TIFF/WebP, gray or colour, any bit depth): a pixel is valid
+/// when any colour sample is non-zero; alpha is ignored.
 pub fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, CodecError> {
-    let _ = (bytes, limits);
-    todo!()
+    decode::decode_mask(bytes, limits)
+}
+
+/// Read a whole file, refusing one larger than the allocation limit before reading it.
+fn read_file(path: &Path, limits: &DecodeLimits) -> Result<Vec<u8>, CodecError> {
+    let io = |e: std::io::Error| CodecError::Io(format!("cannot read {}: {e}", path.display()));
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > limits.max_alloc_bytes {
+        return Err(CodecError::TooLarge(format!(
+            "{} is {len} bytes, over the limit of {} bytes",
+            path.display(),
+            limits.max_alloc_bytes
+        )));
+    }
+    std::fs::read(path).map_err(io)
 }
