@@ -18,12 +18,30 @@
 //!   orientation tag is applied, because outputs carry no metadata.
 //! - **Image encoding**: PNG with `fdeflate`'s fast level and adaptive filters
 //!   ([`PNG_COMPRESSION`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
+//! - **png16**: `u16 = round(clamp(d / range_max, 0, 1)·65535)`; NaN and ±∞ → 0 (the
+//!   "no data" level). The scale back to depth units is [`png16_scale`] = `range_max/65535`.
+//! - **exr**: one float32 channel `Z`, raw values, ZIP compression over 16 scanlines
+//!   ([`EXR_ENCODING`], lossless), written single-threaded.
+//! - **npy**: format 1.0, `<f4`, C order, shape (H, W), header exactly as `numpy.save`
+//!   writes it (padded to 64 bytes, with numpy's spare room for growing axis 0).
+//! - **colormap**: 8-bit RGB PNG, inferno (`colorous`) over the map's own finite min..max,
+//!   min → dark; a constant map and non-finite pixels get the colour for 0.
+//! - **Depth readers**: integer samples are scaled the same way in every container (16-bit
+//!   × `gt_scale`, 8-bit ÷ 255); float samples are raw. A depth PNG must be gray; a depth
+//!   TIFF must have one channel.
 
 mod decode;
+mod depth_encode;
+mod depth_read;
 mod encode;
+mod npy;
 mod sniff;
 
+pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
 pub use encode::{JPEG_QUALITY, PNG_COMPRESSION, PNG_FILTER};
+
+/// Default scale of 16-bit ground truth: 1/65535, so 65535 reads as 1.0.
+pub const DEFAULT_GT_SCALE: f64 = 1.0 / 65535.0;
 
 use std::path::Path;
 use std::str::FromStr;
@@ -276,25 +294,46 @@ pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, Code
     encode::encode_image(img, format)
 }
 
-/// Encode a depth map; `range_max` is the png16 scale (`u16 = round(clamp(d / range_max, 0, 1)·65535)`).
+/// Encode a depth map (SPEC §2 table). `range_max` is the png16 scale:
+/// `u16 = round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0 (see [`png16_scale`]);
+/// the other formats ignore it. `exr` and `npy` store the raw f32 values; `colormap` is
+/// inferno over the map's own finite min..max.
 pub fn encode_depth(
     map: &DepthMap,
     format: DepthFormat,
     range_max: f32,
 ) -> Result<Vec<u8>, CodecError> {
-    let _ = (map, format, range_max);
-    todo!()
+    depth_encode::encode_depth(map, format, range_max)
 }
 
-/// Read a depth map or ground truth (16-bit PNG × `gt_scale`, 8-bit PNG / 255, float32 TIFF,
-/// OpenEXR, `.npy`), sniffing the format from the bytes.
+/// Read a depth map or ground truth, sniffing the format from the bytes: 16-bit gray PNG ×
+/// `gt_scale` ([`DEFAULT_GT_SCALE`] = 1/65535 maps 65535 to 1.0), 8-bit gray PNG ÷ 255,
+/// single-channel TIFF (float as is; uint16 × `gt_scale`, uint8 ÷ 255), OpenEXR (channel
+/// `Z`, else a single channel, else `Y`, else `R`), `.npy` (`<f4`, `<f8`, `<u2`, `u1`;
+/// shape (H, W) or (H, W, 1); integers scaled as for PNG). Under `limits`, like images.
 pub fn decode_depth(
     bytes: &[u8],
     gt_scale: f64,
     limits: &DecodeLimits,
 ) -> Result<DepthMap, CodecError> {
-    let _ = (bytes, gt_scale, limits);
-    todo!()
+    depth_read::decode_depth(bytes, gt_scale, limits)
+}
+
+/// Read a depth file with [`decode_depth`] (CLI convenience); files larger than the
+/// allocation limit are refused before they are read.
+pub fn read_depth_file(
+    path: impl AsRef<Path>,
+    gt_scale: f64,
+    limits: &DecodeLimits,
+) -> Result<DepthMap, CodecError> {
+    let bytes = read_file(path.as_ref(), limits)?;
+    decode_depth(&bytes, gt_scale, limits)
+}
+
+/// Read a mask file with [`decode_mask`] (CLI convenience).
+pub fn read_mask_file(path: impl AsRef<Path>, limits: &DecodeLimits) -> Result<Mask, CodecError> {
+    let bytes = read_file(path.as_ref(), limits)?;
+    decode_mask(&bytes, limits)
 }
 
 /// A validity mask: non-zero pixels of an 8-bit image are valid.

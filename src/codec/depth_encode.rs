@@ -1,0 +1,153 @@
+//! Depth-map encodings (SPEC §2 table): png16, exr, npy, colormap.
+
+use std::io::Cursor;
+
+use exr::prelude::{
+    AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec,
+    WritableImage,
+};
+use image::ExtendedColorType;
+
+use super::{CodecError, DepthFormat, encode, npy};
+use crate::depth::DepthMap;
+
+/// EXR compression: ZIP over 16-scanline blocks (OpenEXR's usual lossless choice; what
+/// `exr`'s `SMALL_LOSSLESS` preset is). Lossless, so values come back bit-exact; PIZ and
+/// the lossy PXR24/B44 are not used.
+pub const EXR_ENCODING: Encoding = Encoding::SMALL_LOSSLESS;
+
+/// The png16 step in depth units per grey level: `range_max / 65535`. Reading a png16 file
+/// back with this as `gt_scale` recovers the depth (to within half a step).
+pub fn png16_scale(range_max: f32) -> f64 {
+    f64::from(range_max) / 65535.0
+}
+
+/// The png16 quantiser: `round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0.
+#[inline]
+pub fn png16_level(d: f32, range_max: f32) -> u16 {
+    if !d.is_finite() {
+        return 0;
+    }
+    let t = (f64::from(d) / f64::from(range_max)).clamp(0.0, 1.0);
+    (t * 65535.0).round() as u16
+}
+
+/// See [`encode_depth`](super::encode_depth).
+pub(crate) fn encode_depth(
+    map: &DepthMap,
+    format: DepthFormat,
+    range_max: f32,
+) -> Result<Vec<u8>, CodecError> {
+    let n = map.width as usize * map.height as usize;
+    if n == 0 {
+        return Err(CodecError::Unusable(format!(
+            "cannot encode an empty {}×{} depth map",
+            map.width, map.height
+        )));
+    }
+    if map.data.len() != n {
+        return Err(CodecError::Encode(format!(
+            "depth map holds {} values for {}×{}",
+            map.data.len(),
+            map.width,
+            map.height
+        )));
+    }
+    match format {
+        DepthFormat::Png16 => png16(map, range_max),
+        DepthFormat::Exr => exr(map),
+        DepthFormat::Npy => Ok(npy::write_f32(map.height, map.width, &map.data)),
+        DepthFormat::Colormap => colormap(map),
+    }
+}
+
+fn png16(map: &DepthMap, range_max: f32) -> Result<Vec<u8>, CodecError> {
+    if !(range_max.is_finite() && range_max > 0.0) {
+        return Err(CodecError::BadParameter(format!(
+            "png16 range_max must be a positive finite number, got {range_max}"
+        )));
+    }
+    // `image` takes 16-bit samples in native byte order and writes them big-endian.
+    let mut buf = Vec::with_capacity(map.data.len() * 2);
+    for &d in &map.data {
+        buf.extend_from_slice(&png16_level(d, range_max).to_ne_bytes());
+    }
+    encode::png(&buf, map.width, map.height, ExtendedColorType::L16)
+}
+
+fn exr(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
+    let channel = AnyChannel::new("Z", FlatSamples::F32(map.data.clone()));
+    let layer = Layer::new(
+        (map.width as usize, map.height as usize),
+        LayerAttributes::default(),
+        EXR_ENCODING,
+        AnyChannels::sort(SmallVec::from_vec(vec![channel])),
+    );
+    let mut out = Cursor::new(Vec::with_capacity(map.data.len() * 2 + 1024));
+    // Single-threaded: request work already runs on a bounded CPU pool sized to the cores.
+    Image::from_layer(layer)
+        .write()
+        .non_parallel()
+        .to_buffered(&mut out)
+        .map_err(|e| CodecError::Encode(format!("EXR: {e}")))?;
+    Ok(out.into_inner())
+}
+
+/// 256-entry inferno table: output is 8-bit, so finer steps would not change a pixel.
+fn inferno_lut() -> [[u8; 3]; 256] {
+    let mut lut = [[0u8; 3]; 256];
+    for (i, e) in lut.iter_mut().enumerate() {
+        let c = colorous::INFERNO.eval_continuous(i as f64 / 255.0);
+        *e = [c.r, c.g, c.b];
+    }
+    lut
+}
+
+/// Inferno over the map's own finite min..max (min → the dark end). A constant map, and
+/// every non-finite pixel, gets the colour for 0.
+fn colormap(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
+    let lut = inferno_lut();
+    let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
+    let span = f64::from(hi) - f64::from(lo);
+    let mut rgb = Vec::with_capacity(map.data.len() * 3);
+    for &d in &map.data {
+        let idx = if d.is_finite() && span > 0.0 {
+            ((f64::from(d) - f64::from(lo)) / span * 255.0)
+                .round()
+                .clamp(0.0, 255.0) as usize
+        } else {
+            0
+        };
+        rgb.extend_from_slice(&lut[idx]);
+    }
+    encode::png(&rgb, map.width, map.height, ExtendedColorType::Rgb8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn png16_levels_follow_the_spec_formula() {
+        assert_eq!(png16_level(0.0, 1.0), 0);
+        assert_eq!(png16_level(1.0, 1.0), 65535);
+        assert_eq!(png16_level(2.0, 1.0), 65535);
+        assert_eq!(png16_level(-0.5, 1.0), 0);
+        assert_eq!(png16_level(f32::NAN, 1.0), 0);
+        assert_eq!(png16_level(f32::INFINITY, 1.0), 0);
+        assert_eq!(png16_level(f32::NEG_INFINITY, 1.0), 0);
+        assert_eq!(png16_level(0.5, 1.0), 32768); // 32767.5 rounds half away from zero
+        assert_eq!(png16_level(5.0, 10.0), 32768);
+        assert_eq!(png16_level(1.0 / 65535.0, 1.0), 1);
+        assert_eq!(png16_level(0.4999 / 65535.0, 1.0), 0);
+    }
+
+    #[test]
+    fn lut_endpoints_are_inferno_endpoints() {
+        let lut = inferno_lut();
+        let c0 = colorous::INFERNO.eval_continuous(0.0);
+        let c1 = colorous::INFERNO.eval_continuous(1.0);
+        assert_eq!(lut[0], [c0.r, c0.g, c0.b]);
+        assert_eq!(lut[255], [c1.r, c1.g, c1.b]);
+    }
+}
