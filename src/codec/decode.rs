@@ -363,6 +363,23 @@ mod tests {
     }
 
     #[test]
+    fn decoder_panics_become_errors() {
+        let r: Result<(), _> = guarded("PNG image", || panic!("index out of bounds"));
+        match r {
+            Err(CodecError::Unsupported(m)) => {
+                assert!(
+                    m.contains("corrupt PNG image") && m.contains("index out of bounds"),
+                    "{m}"
+                )
+            }
+            other => panic!("expected Unsupported, got {other:?}"),
+        }
+        let r: Result<(), _> = guarded("TIFF", || std::panic::panic_any(42u8));
+        assert!(matches!(r, Err(CodecError::Unsupported(_))));
+        assert_eq!(guarded("x", || Ok(7)), Ok(7));
+    }
+
+    #[test]
     fn float_samples_clamp_and_round() {
         assert_eq!(f32_to_u8(f32::NAN), 0);
         assert_eq!(f32_to_u8(-1.0), 0);

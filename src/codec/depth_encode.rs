@@ -22,14 +22,16 @@ pub fn png16_scale(range_max: f32) -> f64 {
     f64::from(range_max) / 65535.0
 }
 
-/// The png16 quantiser: `round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0.
+/// The png16 quantiser: `round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0. Ties
+/// round to even, as IEEE arithmetic and numpy's `round` do, so an independent numpy
+/// implementation produces identical files.
 #[inline]
 pub fn png16_level(d: f32, range_max: f32) -> u16 {
     if !d.is_finite() {
         return 0;
     }
     let t = (f64::from(d) / f64::from(range_max)).clamp(0.0, 1.0);
-    (t * 65535.0).round() as u16
+    (t * 65535.0).round_ties_even() as u16
 }
 
 /// See [`encode_depth`](super::encode_depth).
@@ -113,7 +115,7 @@ fn colormap(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
     for &d in &map.data {
         let idx = if d.is_finite() && span > 0.0 {
             ((f64::from(d) - f64::from(lo)) / span * 255.0)
-                .round()
+                .round_ties_even()
                 .clamp(0.0, 255.0) as usize
         } else {
             0
@@ -136,8 +138,9 @@ mod tests {
         assert_eq!(png16_level(f32::NAN, 1.0), 0);
         assert_eq!(png16_level(f32::INFINITY, 1.0), 0);
         assert_eq!(png16_level(f32::NEG_INFINITY, 1.0), 0);
-        assert_eq!(png16_level(0.5, 1.0), 32768); // 32767.5 rounds half away from zero
+        assert_eq!(png16_level(0.5, 1.0), 32768); // 32767.5: tie to even
         assert_eq!(png16_level(5.0, 10.0), 32768);
+        assert_eq!(png16_level(1.5, 5.0), 19660); // 19660.5: tie to even (numpy agrees)
         assert_eq!(png16_level(1.0 / 65535.0, 1.0), 1);
         assert_eq!(png16_level(0.4999 / 65535.0, 1.0), 0);
     }

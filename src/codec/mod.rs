@@ -18,8 +18,8 @@
 //!   orientation tag is applied, because outputs carry no metadata.
 //! - **Image encoding**: PNG with `fdeflate`'s fast level and adaptive filters
 //!   ([`PNG_COMPRESSION`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
-//! - **png16**: `u16 = round(clamp(d / range_max, 0, 1)·65535)`; NaN and ±∞ → 0 (the
-//!   "no data" level). The scale back to depth units is [`png16_scale`] = `range_max/65535`.
+//! - **png16**: `u16 = round(clamp(d / range_max, 0, 1)·65535)` in f64, ties to even (as
+//!   numpy rounds); NaN and ±∞ → 0 (the "no data" level). The scale back to depth units is [`png16_scale`] = `range_max/65535`.
 //! - **exr**: one float32 channel `Z`, raw values, ZIP compression over 16 scanlines
 //!   ([`EXR_ENCODING`], lossless), written single-threaded.
 //! - **npy**: format 1.0, `<f4`, C order, shape (H, W), header exactly as `numpy.save`
