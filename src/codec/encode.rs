@@ -1,4 +1,4 @@
-//! Image encoding: PNG with fast compression and adaptive filtering, JPEG at quality 90.
+//! Image encoding: PNG with fast DEFLATE and the Paeth filter, JPEG at quality 90.
 
 use image::codecs::jpeg::JpegEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
@@ -10,12 +10,14 @@ use super::{CodecError, ImageFormat};
 /// gradients free of visible blocking at about a third of the size of quality 100.
 pub const JPEG_QUALITY: u8 = 90;
 
-/// PNG DEFLATE level. `Fast` (the `fdeflate` fast path) costs a small fraction of the
-/// enhancement on a 640×480 frame; `Default` costs several times more for ~10 % smaller files.
+/// PNG DEFLATE level: `Fast`, the `fdeflate` path. On the USOD10K 640×480 frames zlib's
+/// default level made files only 9 % smaller at about 40× the encode time.
 pub const PNG_COMPRESSION: CompressionType = CompressionType::Fast;
 
-/// PNG row filter: adaptive (per-row choice) is what makes fast DEFLATE compress photos well.
-pub const PNG_FILTER: FilterType = FilterType::Adaptive;
+/// PNG row filter: Paeth on every row. On real 640×480 frames it gives the same size as the
+/// adaptive per-row choice (+0.4 %) in about 0.7× the time; Sub/Up are faster still but
+/// 13 % larger (`cargo bench --bench codec`, and by hand on the USOD10K samples).
+pub const PNG_FILTER: FilterType = FilterType::Paeth;
 
 /// Encode raw samples as PNG with the project's settings.
 pub(crate) fn png(

@@ -16,8 +16,8 @@
 //! - **8-bit RGB**: gray is expanded, alpha is dropped (not composited), 16-bit samples are
 //!   rounded: `round(v·255/65535)`; float TIFF samples are clamped to [0, 1]. The EXIF/TIFF
 //!   orientation tag is applied, because outputs carry no metadata.
-//! - **Image encoding**: PNG with `fdeflate`'s fast level and adaptive filters
-//!   ([`PNG_COMPRESSION`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
+//! - **Image encoding**: PNG with `fdeflate`'s fast level and the Paeth filter on every row
+//!   ([`PNG_COMPRESSION`], [`PNG_FILTER`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
 //! - **png16**: `u16 = round(clamp(d / range_max, 0, 1)·65535)` in f64, ties to even (as
 //!   numpy rounds); NaN and ±∞ → 0 (the "no data" level). The scale back to depth units is [`png16_scale`] = `range_max/65535`.
 //! - **exr**: one float32 channel `Z`, raw values, ZIP compression over 16 scanlines
@@ -289,7 +289,7 @@ pub fn read_rgb8_file(
     decode_rgb8(&bytes, limits)
 }
 
-/// Encode an 8-bit RGB image: PNG (fast DEFLATE, adaptive filters) or JPEG (quality 90).
+/// Encode an 8-bit RGB image: PNG (fast DEFLATE, Paeth filter) or JPEG (quality 90).
 pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, CodecError> {
     encode::encode_image(img, format)
 }
