@@ -114,6 +114,66 @@ fn png_claiming(w: u32, h: u32) -> Vec<u8> {
     p
 }
 
+/// zlib stream of `raw` in one stored block, with its Adler-32.
+fn zlib_stored(raw: &[u8]) -> Vec<u8> {
+    let mut z = vec![0x78, 0x01, 0x01];
+    z.extend_from_slice(&(raw.len() as u16).to_le_bytes());
+    z.extend_from_slice(&(!(raw.len() as u16)).to_le_bytes());
+    z.extend_from_slice(raw);
+    let (mut a, mut b) = (1u32, 0u32);
+    for &x in raw {
+        a = (a + u32::from(x)) % 65521;
+        b = (b + a) % 65521;
+    }
+    z.extend_from_slice(&((b << 16) | a).to_be_bytes());
+    z
+}
+
+/// A hand-built PNG: IHDR(w, h, depth, color), optional PLTE, one IDAT of `rows`.
+fn png_raw(w: u32, h: u32, depth: u8, color: u8, plte: Option<&[u8]>, rows: &[u8]) -> Vec<u8> {
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[depth, color, 0, 0, 0]);
+    let mut p = b"\x89PNG\r\n\x1a\n".to_vec();
+    p.extend(chunk(b"IHDR", &ihdr));
+    if let Some(pl) = plte {
+        p.extend(chunk(b"PLTE", pl));
+    }
+    p.extend(chunk(b"IDAT", &zlib_stored(rows)));
+    p.extend(chunk(b"IEND", &[]));
+    p
+}
+
+#[test]
+fn palette_and_low_bit_depth_pngs_expand() {
+    // 3×1 palette image: indices 2, 0, 1 (filter byte 0 first).
+    let plte = [10, 20, 30, 40, 50, 60, 70, 80, 90];
+    let png = png_raw(3, 1, 8, 3, Some(&plte), &[0, 2, 0, 1]);
+    let img = decode_rgb8(&png, &limits()).unwrap();
+    assert_eq!(img.as_raw(), &[70, 80, 90, 10, 20, 30, 40, 50, 60]);
+    // 1-bit gray, 8×2: rows 0b10110000 and 0b01000000.
+    let png = png_raw(8, 2, 1, 0, None, &[0, 0b1011_0000, 0, 0b0100_0000]);
+    let img = decode_rgb8(&png, &limits()).unwrap();
+    let row0: Vec<u8> = img.as_raw()[..24].chunks(3).map(|p| p[0]).collect();
+    assert_eq!(row0, vec![255, 0, 255, 255, 0, 0, 0, 0]);
+    assert_eq!(img.get_pixel(1, 1).0, [255, 255, 255]);
+    assert_eq!(img.get_pixel(0, 1).0, [0, 0, 0]);
+}
+
+#[test]
+fn interlaced_png_decodes() {
+    // 2×2 RGB Adam7: passes 1 (0,0), 6 (1,0), 7 (row 1: (0,1),(1,1)).
+    let rows = [0, 1, 2, 3, 0, 4, 5, 6, 0, 7, 8, 9, 10, 11, 12];
+    let mut png = png_raw(2, 2, 8, 2, None, &rows);
+    // Set the interlace byte and fix the IHDR CRC.
+    png[28] = 1;
+    let fixed = chunk(b"IHDR", &png[16..29]);
+    png[8..33].copy_from_slice(&fixed);
+    let img = decode_rgb8(&png, &limits()).unwrap();
+    assert_eq!(img.as_raw(), &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+}
+
 #[test]
 fn rgb8_png_round_trips_exactly() {
     let img = frame(37, 23);
