@@ -80,7 +80,9 @@ pub struct ServeConfig {
 
 /// Number of cores this process may use.
 pub fn available_cores() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// Pool sizing after defaults are filled in.
@@ -95,7 +97,13 @@ impl ServeConfig {
     pub fn resolved(&self) -> PoolSizing {
         let cores = available_cores();
         let intra_threads = self.intra_threads.unwrap_or(1).max(1);
-        let workers = self.workers.unwrap_or((cores / intra_threads).max(1)).max(1);
-        PoolSizing { workers, intra_threads }
+        let workers = self
+            .workers
+            .unwrap_or((cores / intra_threads).max(1))
+            .max(1);
+        PoolSizing {
+            workers,
+            intra_threads,
+        }
     }
 }

@@ -57,7 +57,10 @@ pub struct Error {
 
 impl Error {
     pub fn new(kind: ErrorKind, detail: impl Into<String>) -> Self {
-        Error { kind, detail: detail.into() }
+        Error {
+            kind,
+            detail: detail.into(),
+        }
     }
     pub fn bad_parameter(detail: impl Into<String>) -> Self {
         Error::new(ErrorKind::BadParameter, detail)

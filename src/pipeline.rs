@@ -1,1 +1,651 @@
 //! The operations the CLI and the server share: decode → enhance → depth → refine → encode.
+//!
+//! [`Services`] bundles what every operation needs: the bounded CPU pool (all decode,
+//! enhancement, prior, refinement and encoding work runs there, never on an async reactor
+//! thread), the model registry, the decoder limits, the queue timeout and the default model.
+//! Its async methods return [`crate::error::Error`], whose kind maps to the HTTP status.
+//!
+//! - [`Services::enhance`]: image bytes → enhanced, encoded image ([`Encoded`]).
+//! - [`Services::predict`] / [`Services::predict_image`]: image → [`Prediction`] (the map,
+//!   its model, convention, png16 scale, min/max, size and [`Timings`]).
+//! - [`Services::depth`]: [`Services::predict`] + encoding ([`DepthResponse`]).
+//!
+//! Depth, step by step ([`DepthOptions`]):
+//! 1. enhancement (`enhance`, default `fusion`; `none` skips it);
+//! 2. the model: `prior` is the native domain projection at the input resolution; any other
+//!    name is looked up in the registry (unknown → 404, failed to load → 503): the image is
+//!    resized to the model's input size, laid out in its input space, and run on its session
+//!    pool;
+//! 3. refinement (`refine`, default `guided`: radius 4, eps 0.01) at the model's native
+//!    resolution, guide = the `I` channel of the image the model saw, resized to that
+//!    resolution;
+//! 4. bilinear resize to `size=input` (default, the uploaded image's size) or leave it at
+//!    `size=model` (the model's native output size; for the native prior that *is* the input
+//!    resolution, so both sizes agree).
+//!
+//! The png16 scale ([`DepthInfo::range_max`]) is the upper end of the model manifest's
+//! `value_range`; for the native prior it is [`crate::depth::prior::VALUE_MAX`] = 1.0.
+//!
+//! Every submission to a pool gets its own deadline `now + queue_timeout`: a job that waited
+//! longer is answered `Timeout` (504) without running. [`Timings::queue`] is the total time the
+//! request's jobs waited in queues (CPU pool and session pool).
+
+use crate::codec::{self, DecodeLimits, DepthFormat, ImageFormat};
+use crate::depth::guided::{GuidedParams, guided_filter};
+use crate::depth::resize::resize_map;
+use crate::depth::rmi::luma_map;
+use crate::depth::{Convention, DepthMap, prior};
+use crate::enhance::{EnhanceParams, Method};
+use crate::error::{Error, ErrorKind, Result};
+use bytes::Bytes;
+use image::RgbImage;
+use std::fmt;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub use cpu::CpuPool;
+
+/// Name of the native prior backend (always available, needs no weights).
+pub const PRIOR: &str = "prior";
+
+/// Refinement of the model's map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Refine {
+    /// Guided filter with the `I` channel as guide (default).
+    #[default]
+    Guided,
+    /// The model's map as it is.
+    None,
+}
+
+impl Refine {
+    pub fn name(self) -> &'static str {
+        match self {
+            Refine::Guided => "guided",
+            Refine::None => "none",
+        }
+    }
+}
+
+impl FromStr for Refine {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "guided" => Ok(Refine::Guided),
+            "none" => Ok(Refine::None),
+            _ => Err(Error::bad_parameter(format!(
+                "unknown refine '{s}' (expected guided or none)"
+            ))),
+        }
+    }
+}
+
+impl fmt::Display for Refine {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Size of the returned map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputSize {
+    /// The uploaded image's size (default).
+    #[default]
+    Input,
+    /// The model's native output size (the input size for the native prior).
+    Model,
+}
+
+impl OutputSize {
+    pub fn name(self) -> &'static str {
+        match self {
+            OutputSize::Input => "input",
+            OutputSize::Model => "model",
+        }
+    }
+}
+
+impl FromStr for OutputSize {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "input" => Ok(OutputSize::Input),
+            "model" => Ok(OutputSize::Model),
+            _ => Err(Error::bad_parameter(format!(
+                "unknown size '{s}' (expected input or model)"
+            ))),
+        }
+    }
+}
+
+impl fmt::Display for OutputSize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Options of a depth request (SPEC §2, §4 `/depth` query).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DepthOptions {
+    /// Model name; `None` = the configured default model, `prior` when none is configured.
+    pub model: Option<String>,
+    /// Enhancement applied before the model (`method = None` skips it; default `fusion`).
+    pub enhance: EnhanceParams,
+    /// Refinement (default guided).
+    pub refine: Refine,
+    /// Guided filter parameters (`gf_radius` 4, `gf_eps` 0.01).
+    pub guided: GuidedParams,
+    /// Output size (default input).
+    pub size: OutputSize,
+}
+
+impl DepthOptions {
+    /// Check every parameter (400 on failure) before any work is queued.
+    pub fn validate(&self) -> Result<()> {
+        self.enhance.validate()?;
+        if self.refine == Refine::Guided {
+            self.guided.validate()?;
+        }
+        if let Some(m) = &self.model
+            && m.trim().is_empty()
+        {
+            return Err(Error::bad_parameter("model name must not be empty"));
+        }
+        Ok(())
+    }
+}
+
+/// Where the time of one request went. Stages a request did not have are zero.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Timings {
+    /// Image bytes → RGB.
+    pub decode: Duration,
+    /// Enhancement before the model.
+    pub enhance: Duration,
+    /// Model input preparation (resize + RMI/RGB planes; zero for the native prior).
+    pub preprocess: Duration,
+    /// Total wait in queues (CPU pool and session pool).
+    pub queue: Duration,
+    /// The model itself (the native prior, or the ONNX session run).
+    pub infer: Duration,
+    /// Refinement and the final resize.
+    pub postprocess: Duration,
+    /// Map or image → bytes.
+    pub encode: Duration,
+}
+
+impl Timings {
+    /// Every stage by name, in pipeline order (`Server-Timing` entries).
+    pub fn entries(&self) -> [(&'static str, Duration); 7] {
+        [
+            ("decode", self.decode),
+            ("enhance", self.enhance),
+            ("preprocess", self.preprocess),
+            ("queue", self.queue),
+            ("infer", self.infer),
+            ("postprocess", self.postprocess),
+            ("encode", self.encode),
+        ]
+    }
+
+    /// Sum of every stage.
+    pub fn total(&self) -> Duration {
+        self.entries().iter().map(|(_, d)| *d).sum()
+    }
+}
+
+/// What a depth map is, besides its values.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DepthInfo {
+    /// The model that produced it (`prior` for the native backend).
+    pub model: String,
+    /// What the values mean.
+    pub convention: Convention,
+    /// The png16 scale: `u16 = round(clamp(d / range_max, 0, 1)·65535)` (`X-Depth-Scale`).
+    pub range_max: f32,
+    /// Smallest finite value of the returned map (`X-Depth-Min`).
+    pub min: f32,
+    /// Largest finite value of the returned map (`X-Depth-Max`).
+    pub max: f32,
+    /// Size of the returned map.
+    pub width: u32,
+    pub height: u32,
+    /// Size of the uploaded image.
+    pub input_width: u32,
+    pub input_height: u32,
+    /// Native output size of the model.
+    pub model_width: u32,
+    pub model_height: u32,
+    /// Enhancement applied before the model.
+    pub enhance: Method,
+    /// Refinement applied.
+    pub refine: Refine,
+}
+
+/// A depth map with its description and timings.
+#[derive(Debug, Clone)]
+pub struct Prediction {
+    pub map: DepthMap,
+    pub info: DepthInfo,
+    pub timings: Timings,
+}
+
+/// An encoded depth map.
+#[derive(Debug, Clone)]
+pub struct DepthResponse {
+    pub bytes: Vec<u8>,
+    pub format: DepthFormat,
+    pub content_type: &'static str,
+    pub info: DepthInfo,
+    pub timings: Timings,
+}
+
+/// An encoded, enhanced image.
+#[derive(Debug, Clone)]
+pub struct Encoded {
+    pub bytes: Vec<u8>,
+    pub format: ImageFormat,
+    pub content_type: &'static str,
+    pub width: u32,
+    pub height: u32,
+    pub timings: Timings,
+}
+
+/// MIME type of a depth encoding.
+pub fn depth_content_type(format: DepthFormat) -> &'static str {
+    match format {
+        DepthFormat::Png16 | DepthFormat::Colormap => "image/png",
+        DepthFormat::Exr => "image/x-exr",
+        DepthFormat::Npy => "application/x-npy",
+    }
+}
+
+/// MIME type of an image encoding.
+pub fn image_content_type(format: ImageFormat) -> &'static str {
+    match format {
+        ImageFormat::Png => "image/png",
+        ImageFormat::Jpeg => "image/jpeg",
+    }
+}
+
+/// Everything the shared operations need; cheap to clone (shared pools).
+#[derive(Clone)]
+pub struct Services {
+    cpu: Arc<CpuPool>,
+    limits: DecodeLimits,
+    queue_timeout: Duration,
+    default_model: Option<String>,
+}
+
+impl fmt::Debug for Services {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Services")
+            .field("limits", &self.limits)
+            .field("queue_timeout", &self.queue_timeout)
+            .field("default_model", &self.default_model)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Services {
+    /// Assemble from parts.
+    pub fn new(
+        cpu: Arc<CpuPool>,
+        limits: DecodeLimits,
+        queue_timeout: Duration,
+        default_model: Option<String>,
+    ) -> Services {
+        Services {
+            cpu,
+            limits,
+            queue_timeout,
+            default_model,
+        }
+    }
+
+    /// For one-shot use (CLI, tests): a CPU pool of `workers` threads, default limits, a
+    /// generous queue timeout, no default model.
+    pub fn local(workers: usize) -> Services {
+        let cpu = Arc::new(CpuPool::new("cpu", workers.max(1), 64));
+        Services::new(cpu, DecodeLimits::default(), Duration::from_secs(600), None)
+    }
+
+    /// The CPU pool (for the server's draining and metrics).
+    pub fn cpu(&self) -> &Arc<CpuPool> {
+        &self.cpu
+    }
+
+    /// The decoder limits.
+    pub fn limits(&self) -> &DecodeLimits {
+        &self.limits
+    }
+
+    /// The model a request without `model` gets.
+    pub fn default_model(&self) -> &str {
+        self.default_model.as_deref().unwrap_or(PRIOR)
+    }
+
+    fn deadline(&self) -> Instant {
+        Instant::now() + self.queue_timeout
+    }
+
+    /// Run `f` on the CPU pool; returns its value and how long it waited in the queue.
+    async fn on_cpu<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> Result<T> + Send + 'static,
+    ) -> Result<(T, Duration)> {
+        let submitted = Instant::now();
+        let (value, waited) = self
+            .cpu
+            .run(self.deadline(), move || {
+                let waited = submitted.elapsed();
+                f().map(|v| (v, waited))
+            })
+            .await??;
+        Ok((value, waited))
+    }
+
+    /// Decode image bytes on the CPU pool under the configured limits.
+    pub async fn decode(&self, bytes: Bytes) -> Result<(RgbImage, Timings)> {
+        let limits = self.limits;
+        let ((img, decode), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let img = codec::decode_rgb8(&bytes, &limits)?;
+                Ok((img, t.elapsed()))
+            })
+            .await?;
+        Ok((
+            img,
+            Timings {
+                decode,
+                queue,
+                ..Timings::default()
+            },
+        ))
+    }
+
+    /// `POST /enhance`: decode → enhance → encode, all in one CPU-pool job.
+    pub async fn enhance(
+        &self,
+        bytes: Bytes,
+        params: EnhanceParams,
+        format: ImageFormat,
+    ) -> Result<Encoded> {
+        params.validate()?;
+        let limits = self.limits;
+        let ((out, mut timings), queue) = self
+            .on_cpu(move || {
+                let mut timings = Timings::default();
+                let t = Instant::now();
+                let img = codec::decode_rgb8(&bytes, &limits)?;
+                timings.decode = t.elapsed();
+                let t = Instant::now();
+                let img = enhance_image(img, &params)?;
+                timings.enhance = t.elapsed();
+                let t = Instant::now();
+                let bytes = codec::encode_image(&img, format)?;
+                timings.encode = t.elapsed();
+                Ok(((bytes, img.width(), img.height()), timings))
+            })
+            .await?;
+        timings.queue = queue;
+        let (bytes, width, height) = out;
+        Ok(Encoded {
+            bytes,
+            format,
+            content_type: image_content_type(format),
+            width,
+            height,
+            timings,
+        })
+    }
+
+    /// Decode image bytes and predict their depth.
+    pub async fn predict(&self, bytes: Bytes, opts: &DepthOptions) -> Result<Prediction> {
+        opts.validate()?;
+        let model = self.resolve_model(opts)?;
+        let (img, decoded) = self.decode(bytes).await?;
+        let mut p = self.predict_resolved(Arc::new(img), opts, model).await?;
+        p.timings.decode = decoded.decode;
+        p.timings.queue += decoded.queue;
+        Ok(p)
+    }
+
+    /// Predict the depth of an already decoded image (e.g. `/evaluate`'s `compare`, which runs
+    /// several enhancements on one upload).
+    pub async fn predict_image(
+        &self,
+        img: Arc<RgbImage>,
+        opts: &DepthOptions,
+    ) -> Result<Prediction> {
+        opts.validate()?;
+        let model = self.resolve_model(opts)?;
+        self.predict_resolved(img, opts, model).await
+    }
+
+    /// `POST /depth`: decode → predict → encode.
+    pub async fn depth(
+        &self,
+        bytes: Bytes,
+        opts: &DepthOptions,
+        format: DepthFormat,
+    ) -> Result<DepthResponse> {
+        let p = self.predict(bytes, opts).await?;
+        let Prediction {
+            map,
+            info,
+            mut timings,
+        } = p;
+        let range_max = info.range_max;
+        let ((bytes, encode), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let bytes = codec::encode_depth(&map, format, range_max)?;
+                Ok((bytes, t.elapsed()))
+            })
+            .await?;
+        timings.encode = encode;
+        timings.queue += queue;
+        Ok(DepthResponse {
+            bytes,
+            format,
+            content_type: depth_content_type(format),
+            info,
+            timings,
+        })
+    }
+
+    fn resolve_model(&self, opts: &DepthOptions) -> Result<Model> {
+        let name = opts.model.as_deref().unwrap_or(self.default_model());
+        if name == PRIOR {
+            return Ok(Model::Prior);
+        }
+        Err(Error::new(
+            ErrorKind::NotFound,
+            format!("unknown model '{name}' (available: {PRIOR})"),
+        ))
+    }
+
+    async fn predict_resolved(
+        &self,
+        img: Arc<RgbImage>,
+        opts: &DepthOptions,
+        model: Model,
+    ) -> Result<Prediction> {
+        match model {
+            Model::Prior => {
+                let opts = opts.clone();
+                let (p, queue) = self.on_cpu(move || native_prior(&img, &opts)).await?;
+                let mut p = p;
+                p.timings.queue += queue;
+                Ok(p)
+            }
+        }
+    }
+}
+
+/// A resolved model.
+enum Model {
+    /// The native domain projection.
+    Prior,
+}
+
+fn enhance_image(img: RgbImage, params: &EnhanceParams) -> Result<RgbImage> {
+    if params.method == Method::None {
+        return Ok(img);
+    }
+    Ok(crate::enhance::enhance(&img, params)?)
+}
+
+/// The whole native-prior path on the calling (CPU-pool) thread: enhance → prior at the
+/// input resolution → guided filter with the input's `I` channel. No resize is needed: the
+/// prior's native resolution is the input's.
+fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Prediction> {
+    let mut timings = Timings::default();
+    let t = Instant::now();
+    let enhanced;
+    let seen: &RgbImage = if opts.enhance.method == Method::None {
+        img
+    } else {
+        enhanced = crate::enhance::enhance(img, &opts.enhance)?;
+        &enhanced
+    };
+    timings.enhance = t.elapsed();
+
+    let t = Instant::now();
+    let raw = prior::prior(seen);
+    timings.infer = t.elapsed();
+
+    let t = Instant::now();
+    let map = match opts.refine {
+        Refine::Guided => guided_filter(&luma_map(seen), &raw, opts.guided)?,
+        Refine::None => raw,
+    };
+    timings.postprocess = t.elapsed();
+
+    let (w, h) = (img.width(), img.height());
+    let info = describe(
+        &map,
+        PRIOR.to_string(),
+        Convention::InverseRelative,
+        prior::VALUE_MAX,
+        (w, h),
+        (w, h),
+        opts,
+    )?;
+    Ok(Prediction { map, info, timings })
+}
+
+/// Bring `map` (at the model's native size) to the requested output size.
+#[allow(dead_code)]
+fn to_output_size(map: DepthMap, size: OutputSize, input: (u32, u32)) -> Result<DepthMap> {
+    match size {
+        OutputSize::Model => Ok(map),
+        OutputSize::Input if (map.width, map.height) == input => Ok(map),
+        OutputSize::Input => Ok(resize_map(&map, input.0, input.1)?),
+    }
+}
+
+fn describe(
+    map: &DepthMap,
+    model: String,
+    convention: Convention,
+    range_max: f32,
+    input: (u32, u32),
+    native: (u32, u32),
+    opts: &DepthOptions,
+) -> Result<DepthInfo> {
+    let (min, max) = map
+        .finite_range()
+        .ok_or_else(|| Error::internal(format!("model '{model}' produced no finite value")))?;
+    Ok(DepthInfo {
+        model,
+        convention,
+        range_max,
+        min,
+        max,
+        width: map.width,
+        height: map.height,
+        input_width: input.0,
+        input_height: input.1,
+        model_width: native.0,
+        model_height: native.1,
+        enhance: opts.enhance.method,
+        refine: opts.refine,
+    })
+}
+
+/// Minimal bounded CPU pool (stand-in until the engine's `CpuPool` lands): at most
+/// `workers` jobs run at once on tokio's blocking threads and at most `capacity` wait; a full
+/// queue answers `Overloaded` at once, a job past its deadline `Timeout` without running, a
+/// panic `Internal`.
+mod cpu {
+    use crate::error::{Error, ErrorKind, Result};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::time::Instant;
+    use tokio::sync::Semaphore;
+
+    pub struct CpuPool {
+        name: String,
+        running: Arc<Semaphore>,
+        admitted: AtomicUsize,
+        limit: usize,
+    }
+
+    impl CpuPool {
+        pub fn new(name: &str, workers: usize, capacity: usize) -> CpuPool {
+            CpuPool {
+                name: name.to_string(),
+                running: Arc::new(Semaphore::new(workers.max(1))),
+                admitted: AtomicUsize::new(0),
+                limit: workers.max(1) + capacity,
+            }
+        }
+
+        pub fn name(&self) -> &str {
+            &self.name
+        }
+
+        pub async fn run<T: Send + 'static>(
+            &self,
+            deadline: Instant,
+            f: impl FnOnce() -> T + Send + 'static,
+        ) -> Result<T> {
+            if self.admitted.fetch_add(1, Ordering::AcqRel) >= self.limit {
+                self.admitted.fetch_sub(1, Ordering::AcqRel);
+                return Err(Error::new(
+                    ErrorKind::Overloaded,
+                    format!("{} queue is full", self.name),
+                ));
+            }
+            let result = async {
+                let permit = self
+                    .running
+                    .clone()
+                    .acquire_owned()
+                    .await
+                    .map_err(|_| Error::new(ErrorKind::Overloaded, "shutting down"))?;
+                if Instant::now() > deadline {
+                    return Err(Error::new(
+                        ErrorKind::Timeout,
+                        "waited longer than the queue timeout",
+                    ));
+                }
+                let job = tokio::task::spawn_blocking(move || {
+                    let _permit = permit;
+                    f()
+                });
+                job.await
+                    .map_err(|e| Error::internal(format!("request work failed: {e}")))
+            }
+            .await;
+            self.admitted.fetch_sub(1, Ordering::AcqRel);
+            result
+        }
+    }
+}

@@ -14,7 +14,11 @@ pub mod openapi;
 pub mod serve;
 
 #[derive(Debug, Parser)]
-#[command(name = "aquadepth", version, about = "Underwater image enhancement, depth estimation and depth evaluation")]
+#[command(
+    name = "aquadepth",
+    version,
+    about = "Underwater image enhancement, depth estimation and depth evaluation"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

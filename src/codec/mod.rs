@@ -16,7 +16,10 @@ pub struct DecodeLimits {
 
 impl Default for DecodeLimits {
     fn default() -> Self {
-        DecodeLimits { max_pixels: 7680 * 4320, max_alloc_bytes: 1 << 30 }
+        DecodeLimits {
+            max_pixels: 7680 * 4320,
+            max_alloc_bytes: 1 << 30,
+        }
     }
 }
 
@@ -85,14 +88,22 @@ pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, Code
 }
 
 /// Encode a depth map; `range_max` is the png16 scale (`u16 = round(clamp(d / range_max, 0, 1)·65535)`).
-pub fn encode_depth(map: &DepthMap, format: DepthFormat, range_max: f32) -> Result<Vec<u8>, CodecError> {
+pub fn encode_depth(
+    map: &DepthMap,
+    format: DepthFormat,
+    range_max: f32,
+) -> Result<Vec<u8>, CodecError> {
     let _ = (map, format, range_max);
     todo!()
 }
 
 /// Read a depth map or ground truth (16-bit PNG × `gt_scale`, 8-bit PNG / 255, float32 TIFF,
 /// OpenEXR, `.npy`), sniffing the format from the bytes.
-pub fn decode_depth(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+pub fn decode_depth(
+    bytes: &[u8],
+    gt_scale: f64,
+    limits: &DecodeLimits,
+) -> Result<DepthMap, CodecError> {
     let _ = (bytes, gt_scale, limits);
     todo!()
 }

@@ -1,5 +1,19 @@
 //! Depth mathematics (SPEC §2), pure functions over buffers: the RMI input space, UDepth's
 //! domain-projection prior, the guided filter, and bilinear resizing.
+//!
+//! Nothing here does I/O or blocks on anything; the pipeline (`crate::pipeline`) runs these
+//! functions on the bounded CPU pool.
+//!
+//! - [`rmi`]: RMI conversion (`R`, `M = max(G, B)`, `I = 0.299R + 0.587G + 0.114B`, in [0, 1])
+//!   and model input preparation (bilinear resize to the model size, then CHW f32 planes).
+//! - [`prior`]: the native `prior` backend, `d = 0.46353632 + 0.49598983·R − 0.38875134·M`.
+//! - [`guided`]: He et al.'s guided filter in its O(1) box-filter form.
+//! - [`resize`]: bilinear resizing with half-pixel centres and the 2×2 average downsample.
+
+pub mod guided;
+pub mod prior;
+pub mod resize;
+pub mod rmi;
 
 /// A single-channel f32 map, row-major.
 #[derive(Debug, Clone, PartialEq)]
@@ -11,8 +25,16 @@ pub struct DepthMap {
 
 impl DepthMap {
     pub fn new(width: u32, height: u32, data: Vec<f32>) -> Self {
-        assert_eq!(data.len(), width as usize * height as usize, "DepthMap size mismatch");
-        DepthMap { width, height, data }
+        assert_eq!(
+            data.len(),
+            width as usize * height as usize,
+            "DepthMap size mismatch"
+        );
+        DepthMap {
+            width,
+            height,
+            data,
+        }
     }
 
     /// Smallest and largest finite value (None when there is none).
@@ -20,6 +42,15 @@ impl DepthMap {
         let mut it = self.data.iter().copied().filter(|v| v.is_finite());
         let first = it.next()?;
         Some(it.fold((first, first), |(lo, hi), v| (lo.min(v), hi.max(v))))
+    }
+
+    /// Pixel value at (x, y); panics when out of bounds.
+    pub fn get(&self, x: u32, y: u32) -> f32 {
+        assert!(
+            x < self.width && y < self.height,
+            "DepthMap index out of bounds"
+        );
+        self.data[y as usize * self.width as usize + x as usize]
     }
 }
 
@@ -47,5 +78,34 @@ impl Convention {
             Convention::InverseRelative => "inverse-relative",
             Convention::Metric => "metric",
         }
+    }
+}
+
+/// Invalid arguments to the depth mathematics (sizes or filter parameters).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DepthError {
+    /// A map or image with no pixels, or a target size of zero.
+    #[error("empty map: {0}")]
+    Empty(String),
+    /// Two buffers that must have the same size do not.
+    #[error("size mismatch: {0}")]
+    SizeMismatch(String),
+    /// A filter parameter out of range (`gf_radius`, `gf_eps`).
+    #[error("{0}")]
+    InvalidParameter(String),
+}
+
+impl DepthError {
+    pub fn kind(&self) -> crate::ErrorKind {
+        match self {
+            DepthError::InvalidParameter(_) => crate::ErrorKind::BadParameter,
+            DepthError::Empty(_) | DepthError::SizeMismatch(_) => crate::ErrorKind::Unprocessable,
+        }
+    }
+}
+
+impl From<DepthError> for crate::error::Error {
+    fn from(e: DepthError) -> Self {
+        crate::error::Error::new(e.kind(), e.to_string())
     }
 }

@@ -72,14 +72,21 @@ pub struct EnhanceParams {
 
 impl Default for EnhanceParams {
     fn default() -> Self {
-        EnhanceParams { method: Method::Fusion, sigma: 2.0, alpha: 0.005, compensate_blue: true }
+        EnhanceParams {
+            method: Method::Fusion,
+            sigma: 2.0,
+            alpha: 0.005,
+            compensate_blue: true,
+        }
     }
 }
 
 /// Invalid enhancement parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EnhanceError {
-    #[error("unknown enhancement method '{0}' (expected one of none, compensate, whitebalance, ghe, unsharp, fusion)")]
+    #[error(
+        "unknown enhancement method '{0}' (expected one of none, compensate, whitebalance, ghe, unsharp, fusion)"
+    )]
     UnknownMethod(String),
     #[error("sigma must be a finite number ≥ 0, got {0}")]
     InvalidSigma(f32),
