@@ -180,57 +180,71 @@ impl<P: Reply> Queue<P> {
         }
     }
 
-    /// Applies the skip rules to a job just taken off the queue; `Some` means run it.
-    fn admit(&self, job: Job<P>) -> Option<Job<P>> {
-        let now = Instant::now();
+    /// Applies the skip rules: a job whose requester has gone is dropped, one past its deadline
+    /// is answered `DeadlineExceeded`; `Some` means it may run.
+    fn screen(&self, job: Job<P>) -> Option<Job<P>> {
         if job.payload.is_closed() {
             bump(&self.counters.cancelled);
             self.reject("cancelled");
             return None;
         }
-        let waited = now.saturating_duration_since(job.enqueued);
+        let now = Instant::now();
         if now >= job.deadline {
             bump(&self.counters.expired);
             self.reject("deadline");
+            let waited = now.saturating_duration_since(job.enqueued);
             job.payload.fail(EngineError::DeadlineExceeded {
                 pool: self.pool.to_string(),
                 waited,
             });
             return None;
         }
-        bump(&self.counters.started);
-        metrics::histogram!("aquadepth_queue_wait_seconds", "pool" => self.pool.clone())
-            .record(waited.as_secs_f64());
         Some(job)
     }
 
     /// Blocks for the next live job, then (when `max > 1`) gathers more for at most `wait`,
-    /// up to `max`. `None` once the queue is closed and drained: the worker should exit.
+    /// up to `max`. Every job is screened again just before it is handed out, so one whose
+    /// requester left while the batch was being gathered does not run either. `None` once the
+    /// queue is closed and drained: the worker should exit.
     pub fn next_batch(&self, max: usize, wait: Duration) -> Option<Vec<Job<P>>> {
-        let mut batch = Vec::with_capacity(max.max(1));
-        while batch.is_empty() {
-            let job = self.rx.recv().ok()?;
-            batch.extend(self.admit(job));
-        }
-        if max > 1 {
-            let until = Instant::now() + wait;
-            while batch.len() < max {
-                let job = if wait.is_zero() {
-                    match self.rx.try_recv() {
-                        Ok(job) => job,
-                        Err(_) => break,
-                    }
-                } else {
-                    match self.rx.recv_deadline(until) {
-                        Ok(job) => job,
-                        Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => break,
-                    }
-                };
-                batch.extend(self.admit(job));
+        loop {
+            let mut batch = Vec::with_capacity(max.max(1));
+            while batch.is_empty() {
+                let job = self.rx.recv().ok()?;
+                batch.extend(self.screen(job));
             }
+            if max > 1 {
+                let until = Instant::now() + wait;
+                while batch.len() < max {
+                    let job = if wait.is_zero() {
+                        match self.rx.try_recv() {
+                            Ok(job) => job,
+                            Err(_) => break,
+                        }
+                    } else {
+                        match self.rx.recv_deadline(until) {
+                            Ok(job) => job,
+                            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => {
+                                break;
+                            }
+                        }
+                    };
+                    batch.extend(self.screen(job));
+                }
+                batch = batch.into_iter().filter_map(|j| self.screen(j)).collect();
+            }
+            self.report_depth();
+            if batch.is_empty() {
+                continue;
+            }
+            let now = Instant::now();
+            for job in &batch {
+                bump(&self.counters.started);
+                metrics::histogram!("aquadepth_queue_wait_seconds", "pool" => self.pool.clone())
+                    .record(now.saturating_duration_since(job.enqueued).as_secs_f64());
+            }
+            return Some(batch);
         }
-        self.report_depth();
-        Some(batch)
     }
 
     /// Counts a job whose run panicked (the pool answers it).
