@@ -80,7 +80,11 @@ async fn storm_every_job_answered_exactly_once() {
     assert_eq!(ok + full, 64);
     assert!(ok >= 8, "at least a full queue's worth ran, got {ok}");
     assert!(full > 0, "64 jobs of 3 ms against capacity 8 must overflow");
-    assert_eq!(runs.load(Ordering::SeqCst), ok, "exactly the accepted jobs ran");
+    assert_eq!(
+        runs.load(Ordering::SeqCst),
+        ok,
+        "exactly the accepted jobs ran"
+    );
     let stats = pool.stats();
     assert_eq!(stats.submitted as usize, ok);
     assert_eq!(stats.started as usize, ok);
@@ -97,7 +101,10 @@ fn full_queue_rejects_at_once() {
     let t0 = Instant::now();
     let err = pool.submit(later(60), || 3).unwrap_err();
     assert!(t0.elapsed() < Duration::from_secs(1), "no waiting for room");
-    assert!(matches!(err, EngineError::QueueFull { capacity: 2, .. }), "{err:?}");
+    assert!(
+        matches!(err, EngineError::QueueFull { capacity: 2, .. }),
+        "{err:?}"
+    );
     assert!(err.to_string().contains("queue is full"), "{err}");
     assert_eq!(pool.queue_depth(), 2);
     release.send(()).unwrap();
@@ -130,7 +137,11 @@ fn cancelled_jobs_are_not_run() {
         assert_eq!(rx.blocking_recv().unwrap().unwrap(), i);
     }
     pool.join();
-    assert_eq!(runs.load(Ordering::SeqCst), 5, "only the jobs still awaited ran");
+    assert_eq!(
+        runs.load(Ordering::SeqCst),
+        5,
+        "only the jobs still awaited ran"
+    );
     let stats = pool.stats();
     assert_eq!(stats.cancelled, 5);
     assert_eq!(stats.started, 6, "5 kept jobs + the blocker");
@@ -223,8 +234,15 @@ fn close_drains_queued_jobs_then_refuses_new_ones() {
     assert!(matches!(err, EngineError::ShuttingDown { .. }), "{err:?}");
     assert_eq!(err.kind(), ErrorKind::Overloaded);
     release.send(()).unwrap();
-    assert!(pool.shutdown(Duration::from_secs(10)), "workers finished in the grace period");
-    assert_eq!(done.load(Ordering::SeqCst), 5, "every queued job ran before exit");
+    assert!(
+        pool.shutdown(Duration::from_secs(10)),
+        "workers finished in the grace period"
+    );
+    assert_eq!(
+        done.load(Ordering::SeqCst),
+        5,
+        "every queued job ran before exit"
+    );
     for rx in rxs {
         assert!(rx.blocking_recv().unwrap().is_ok());
     }
@@ -235,7 +253,10 @@ fn close_drains_queued_jobs_then_refuses_new_ones() {
 fn shutdown_reports_a_grace_period_overrun() {
     let pool = CpuPool::new("overrun", 1, 2).unwrap();
     let release = block_worker(&pool);
-    assert!(!pool.shutdown(Duration::from_millis(30)), "the blocker is still running");
+    assert!(
+        !pool.shutdown(Duration::from_millis(30)),
+        "the blocker is still running"
+    );
     release.send(()).unwrap();
     assert!(pool.shutdown(Duration::from_secs(10)));
 }
@@ -258,12 +279,7 @@ fn engine_errors_map_to_the_service_kinds() {
             },
             504,
         ),
-        (
-            EngineError::RuntimeMissing {
-                detail: "x".into(),
-            },
-            503,
-        ),
+        (EngineError::RuntimeMissing { detail: "x".into() }, 503),
         (
             EngineError::UnknownModel {
                 name: "x".into(),

@@ -209,11 +209,7 @@ impl ModelSession {
         manifest
             .check_graph(&inputs, &outputs)
             .map_err(|detail| EngineError::Manifest {
-                path: manifest
-                    .base_dir
-                    .join("manifest.toml")
-                    .display()
-                    .to_string(),
+                path: format!("of {} in {}", manifest.name, manifest.base_dir.display()),
                 detail: format!("does not match the graph {}: {detail}", manifest.file),
             })?;
         Ok(ModelSession { manifest, session })
