@@ -499,3 +499,35 @@ fn registry_of_only_the_embedded_prior_is_ready() {
     assert!(info.path.ends_with("libonnxruntime.so"), "{info:?}");
     assert!(!info.build_info.is_empty());
 }
+
+#[test]
+fn open_resolves_the_cli_model_names() {
+    require_ort();
+    let config = pool_config(1, 4, 1);
+    let embedded = Registry::open(EMBEDDED_PRIOR_NAME, &config).unwrap();
+    assert_eq!(embedded.name(), EMBEDDED_PRIOR_NAME);
+    let folder = Registry::open(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models/prior")
+            .display()
+            .to_string(),
+        &config,
+    )
+    .unwrap();
+    let a = embedded
+        .infer_blocking(constant_input(0.7, 0.1, 0.5), later(30))
+        .unwrap();
+    let b = folder
+        .infer_blocking(constant_input(0.7, 0.1, 0.5), later(30))
+        .unwrap();
+    assert_eq!(a.output, b.output);
+    for spec in ["prior", "/no/such/model"] {
+        let err = Registry::open(spec, &config).unwrap_err();
+        assert_eq!(err.kind(), ErrorKind::NotFound, "{spec}: {err}");
+        assert!(err.to_string().contains(EMBEDDED_PRIOR_NAME), "{err}");
+    }
+    let file = prior_onnx_path().display().to_string();
+    let reserved = model_dir(&manifest_text("prior", &file, ""), None);
+    let err = Registry::open(reserved.path().to_str().unwrap(), &config).unwrap_err();
+    assert!(err.to_string().contains("reserved"), "{err}");
+}

@@ -201,6 +201,36 @@ impl Registry {
         });
     }
 
+    /// Opens one model outside a registry, as the CLI's `--model` names it: `prior-onnx` (the
+    /// embedded prior) or a manifest file / model folder. `prior` is the native backend, not an
+    /// ONNX model, and is refused here.
+    pub fn open(spec: &str, pool: &PoolConfig) -> Result<SessionPool, EngineError> {
+        if spec == EMBEDDED_PRIOR_NAME {
+            return SessionPool::new(
+                embedded_prior_manifest(),
+                ModelSource::Static(EMBEDDED_PRIOR_ONNX),
+                pool,
+            );
+        }
+        let path = Path::new(spec);
+        if spec == NATIVE_PRIOR_NAME || !path.exists() {
+            return Err(EngineError::UnknownModel {
+                name: spec.to_string(),
+                available: format!(
+                    "{EMBEDDED_PRIOR_NAME}, or a model folder / manifest file path \
+                     ({NATIVE_PRIOR_NAME} is the native backend, not an ONNX model)"
+                ),
+            });
+        }
+        let manifest = Manifest::load(path)?;
+        if manifest.name == NATIVE_PRIOR_NAME {
+            return Err(Registry::empty()
+                .name_conflict(&manifest.name, spec)
+                .expect("the reserved name conflicts"));
+        }
+        SessionPool::new(manifest, ModelSource::ManifestFile, pool)
+    }
+
     /// The pool serving `name`: `UnknownModel` (404) or `ModelUnavailable` (503) otherwise.
     pub fn get(&self, name: &str) -> Result<Arc<SessionPool>, EngineError> {
         match self.entries.iter().find(|e| e.name == name) {
