@@ -275,3 +275,32 @@ fn the_embedded_prior_manifest_has_the_udepth_contract() {
         m
     );
 }
+
+#[test]
+fn model_info_has_an_openapi_schema_without_internal_fields() {
+    use utoipa::PartialSchema;
+    let manifest = serde_json::to_value(Manifest::schema()).unwrap();
+    let props = manifest["properties"].as_object().unwrap();
+    for key in [
+        "name",
+        "input_size",
+        "value_range",
+        "convention",
+        "dynamic_batch",
+        "max_batch",
+    ] {
+        assert!(props.contains_key(key), "{key} missing from {props:?}");
+    }
+    assert!(!props.contains_key("base_dir"));
+    let info = serde_json::to_value(aquadepth::engine::ModelInfo::schema()).unwrap();
+    let props = info["properties"].as_object().unwrap();
+    for key in [
+        "name", "source", "status", "error", "required", "manifest", "pool",
+    ] {
+        assert!(props.contains_key(key), "{key} missing from {props:?}");
+    }
+    // And what is serialised matches: no base_dir in the JSON either.
+    let json = serde_json::to_value(embedded_prior_manifest()).unwrap();
+    assert!(json.get("base_dir").is_none());
+    assert_eq!(json["name"], EMBEDDED_PRIOR_NAME);
+}

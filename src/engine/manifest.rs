@@ -34,13 +34,15 @@ const MAX_MANIFEST_BYTES: u64 = 64 * 1024;
 const MAX_SIDE: u32 = 16_384;
 
 /// A parsed and checked model manifest.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
     pub name: String,
     pub file: String,
     pub input: String,
     pub output: String,
+    /// `rmi` or `rgb`.
+    #[schema(value_type = String, example = "rmi")]
     pub input_space: InputSpace,
     /// `[width, height]` of the input tensor's spatial dimensions.
     pub input_size: [u32; 2],
@@ -48,6 +50,8 @@ pub struct Manifest {
     pub output_size: [u32; 2],
     /// `[lo, hi]` the output values lie in.
     pub value_range: [f32; 2],
+    /// `inverse-relative` or `metric`.
+    #[schema(value_type = String, example = "inverse-relative")]
     pub convention: Convention,
     pub dynamic_batch: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -60,6 +64,7 @@ pub struct Manifest {
     pub max_batch: Option<usize>,
     /// Folder the manifest was read from; `file` is resolved against it.
     #[serde(skip)]
+    #[schema(ignore)]
     pub base_dir: PathBuf,
 }
 

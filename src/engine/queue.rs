@@ -38,7 +38,7 @@ pub(crate) struct Job<P> {
 }
 
 /// Counters of one queue since it was created.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct QueueStats {
     /// Jobs accepted into the queue.
     pub submitted: u64,

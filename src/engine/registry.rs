@@ -67,12 +67,13 @@ struct Entry {
 }
 
 /// What `/models` shows for one model.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct ModelInfo {
     pub name: String,
     /// Manifest path, or "embedded in the binary".
     pub source: String,
     /// `ready` or `failed`.
+    #[schema(value_type = String, example = "ready")]
     pub status: &'static str,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -86,7 +87,7 @@ pub struct ModelInfo {
 }
 
 /// A ready model's pool.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct PoolInfo {
     pub workers: usize,
     pub intra_threads: usize,

@@ -75,7 +75,7 @@ impl Runtime {
 }
 
 /// What `/models` says about the runtime.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct RuntimeInfo {
     pub path: String,
     pub build_info: String,
