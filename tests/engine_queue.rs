@@ -79,7 +79,6 @@ async fn storm_every_job_answered_exactly_once() {
     }
     assert_eq!(ok + full, 64);
     assert!(ok >= 8, "at least a full queue's worth ran, got {ok}");
-    assert!(full > 0, "64 jobs of 3 ms against capacity 8 must overflow");
     assert_eq!(
         runs.load(Ordering::SeqCst),
         ok,
@@ -90,6 +89,59 @@ async fn storm_every_job_answered_exactly_once() {
     assert_eq!(stats.started as usize, ok);
     assert_eq!(stats.rejected_full as usize, full);
     assert_eq!(pool.queue_depth(), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn storm_on_busy_workers_accepts_exactly_the_capacity() {
+    let pool = Arc::new(CpuPool::new("busy-storm", 2, 8).unwrap());
+    let releases = [block_worker(&pool), block_worker(&pool)];
+    let runs = Arc::new(AtomicUsize::new(0));
+    let mut tasks = Vec::new();
+    for i in 0..64usize {
+        let pool = pool.clone();
+        let runs = runs.clone();
+        tasks.push(tokio::spawn(async move {
+            // Submit now (concurrently with the others), wait for the answer later.
+            let rx = pool.submit(later(60), move || {
+                runs.fetch_add(1, Ordering::SeqCst);
+                i
+            });
+            match rx {
+                Ok(rx) => Ok(rx.await.expect("answered").expect("ran")),
+                Err(e) => Err(e),
+            }
+        }));
+    }
+    // Let every submission land before the workers are released.
+    while pool.stats().submitted + pool.stats().rejected_full < 64 {
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    for r in releases {
+        r.send(()).unwrap();
+    }
+    let mut ok = Vec::new();
+    let mut full = 0;
+    for t in tasks {
+        match tokio::time::timeout(Duration::from_secs(30), t)
+            .await
+            .expect("no deadlock")
+            .unwrap()
+        {
+            Ok(i) => ok.push(i),
+            Err(EngineError::QueueFull { .. }) => full += 1,
+            Err(e) => panic!("unexpected {e:?}"),
+        }
+    }
+    assert_eq!(ok.len(), 8, "exactly the queue's capacity was accepted");
+    assert_eq!(full, 56);
+    ok.sort_unstable();
+    ok.dedup();
+    assert_eq!(
+        ok.len(),
+        8,
+        "each accepted job answered once with its own value"
+    );
+    assert_eq!(runs.load(Ordering::SeqCst), 8);
 }
 
 #[test]
