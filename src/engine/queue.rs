@@ -211,6 +211,8 @@ impl<P: Reply> Queue<P> {
             let mut batch = Vec::with_capacity(max.max(1));
             while batch.is_empty() {
                 let job = self.rx.recv().ok()?;
+                // Reported on every take: a job screened out here never reaches the end.
+                self.report_depth();
                 batch.extend(self.screen(job));
             }
             if max > 1 {
