@@ -3,6 +3,8 @@
 //! Pairs measured in the same run so that their difference is the pool's cost:
 //! - `cpu/direct` vs `cpu/pool_blocking` vs `cpu/pool_async`: a trivial closure called in
 //!   place vs through a one-worker `CpuPool` (queue, thread hand-off, oneshot reply).
+//! - `cpu/pool_overhead_700us_job`: submit → result minus the job's own duration, for a job
+//!   that keeps its thread busy for 700 µs (about the prior's run), without ONNX Runtime.
 //! - `prior_onnx/session_run` vs `prior_onnx/pool_blocking` vs `prior_onnx/pool_async`: one
 //!   `ModelSession::run` on the committed prior model vs the same run through a one-worker
 //!   `SessionPool` (no batching). The input copy is made outside the timed part in all three.
@@ -42,6 +44,28 @@ fn cpu(c: &mut Criterion) {
     });
     g.bench_function("pool_async", |b| {
         b.iter(|| black_box(rt.block_on(pool.run(far(), trivial)).unwrap()))
+    });
+    // A job as long as the prior's run (busy for 700 µs): the pool's cost is submit → result
+    // minus the job's own measured duration. Compared with the trivial job above, it shows what
+    // waking a thread that has idled for a while costs on this machine, without ONNX Runtime.
+    g.bench_function("pool_overhead_700us_job", |b| {
+        b.iter_custom(|iters| {
+            let mut overhead = Duration::ZERO;
+            for _ in 0..iters {
+                let t0 = Instant::now();
+                let busy = pool
+                    .run_blocking(far(), || {
+                        let start = Instant::now();
+                        while start.elapsed() < Duration::from_micros(700) {
+                            std::hint::spin_loop();
+                        }
+                        start.elapsed()
+                    })
+                    .unwrap();
+                overhead += t0.elapsed().saturating_sub(busy);
+            }
+            overhead
+        })
     });
     g.finish();
 }
