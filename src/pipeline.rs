@@ -33,18 +33,18 @@
 use crate::codec::{self, DecodeLimits, DepthFormat, ImageFormat};
 use crate::depth::guided::{GuidedParams, guided_filter};
 use crate::depth::resize::resize_map;
-use crate::depth::rmi::luma_map;
+use crate::depth::rmi::{luma_map, prepare_input};
 use crate::depth::{Convention, DepthMap, prior};
+use crate::engine::{CpuPool, PoolConfig, Registry, RegistryOptions, SessionPool};
 use crate::enhance::{EnhanceParams, Method};
 use crate::error::{Error, ErrorKind, Result};
 use bytes::Bytes;
 use image::RgbImage;
 use std::fmt;
+use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-pub use cpu::CpuPool;
 
 /// Name of the native prior backend (always available, needs no weights).
 pub const PRIOR: &str = "prior";
@@ -275,6 +275,7 @@ pub fn image_content_type(format: ImageFormat) -> &'static str {
 #[derive(Clone)]
 pub struct Services {
     cpu: Arc<CpuPool>,
+    models: Arc<Registry>,
     limits: DecodeLimits,
     queue_timeout: Duration,
     default_model: Option<String>,
@@ -283,10 +284,12 @@ pub struct Services {
 impl fmt::Debug for Services {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Services")
+            .field("cpu", &self.cpu)
+            .field("models", &self.models)
             .field("limits", &self.limits)
             .field("queue_timeout", &self.queue_timeout)
             .field("default_model", &self.default_model)
-            .finish_non_exhaustive()
+            .finish()
     }
 }
 
@@ -294,23 +297,92 @@ impl Services {
     /// Assemble from parts.
     pub fn new(
         cpu: Arc<CpuPool>,
+        models: Arc<Registry>,
         limits: DecodeLimits,
         queue_timeout: Duration,
         default_model: Option<String>,
     ) -> Services {
         Services {
             cpu,
+            models,
             limits,
             queue_timeout,
             default_model,
         }
     }
 
-    /// For one-shot use (CLI, tests): a CPU pool of `workers` threads, default limits, a
-    /// generous queue timeout, no default model.
-    pub fn local(workers: usize) -> Services {
-        let cpu = Arc::new(CpuPool::new("cpu", workers.max(1), 64));
-        Services::new(cpu, DecodeLimits::default(), Duration::from_secs(600), None)
+    /// The server's services from its configuration: a CPU pool of `workers` threads with
+    /// `queue_capacity`, every model of `--models` plus the embedded `prior-onnx` (when ONNX
+    /// Runtime loads; a model that fails is reported by the registry, it does not fail this),
+    /// decoder limits from `--max-pixels`, the queue timeout and the default model.
+    ///
+    /// Errors: the CPU pool's threads cannot start (500), or `--default-model` names a model
+    /// that is neither `prior` nor configured (404).
+    pub fn from_config(cfg: &crate::config::ServeConfig) -> Result<Services> {
+        let sizing = cfg.resolved();
+        let cpu = CpuPool::new("cpu", sizing.workers, cfg.queue_capacity)?;
+        let options = RegistryOptions {
+            pool: PoolConfig::from_serve(cfg),
+            embedded_prior: true,
+        };
+        let models = Registry::load(&cfg.models, &options);
+        let limits = DecodeLimits {
+            max_pixels: cfg.max_pixels,
+            ..DecodeLimits::default()
+        };
+        let services = Services::new(
+            Arc::new(cpu),
+            Arc::new(models),
+            limits,
+            Duration::from_millis(cfg.queue_timeout_ms),
+            cfg.default_model.clone(),
+        );
+        if let Some(name) = &cfg.default_model
+            && name != PRIOR
+            && services.models.status(name).is_none()
+        {
+            return Err(Error::new(
+                ErrorKind::NotFound,
+                format!(
+                    "--default-model {name:?} is neither {PRIOR:?} nor a configured model \
+                     (configured: {})",
+                    services.models.names().join(", ")
+                ),
+            ));
+        }
+        Ok(services)
+    }
+
+    /// For one-shot use (CLI, tests, benches): a CPU pool of `workers` threads, the ONNX
+    /// models in `models` (manifest files or folders; none = native prior only), default
+    /// decoder limits and a queue timeout of ten minutes (nothing else competes for the pools).
+    /// The embedded `prior-onnx` is loaded only when `models` asks for it by that name.
+    pub fn local(workers: usize, models: &[PathBuf], pool: PoolConfig) -> Result<Services> {
+        let cpu = CpuPool::new("cpu", workers.max(1), 64)?;
+        let embedded = models.iter().any(|p| p.as_os_str() == EMBEDDED_PRIOR);
+        let paths: Vec<PathBuf> = models
+            .iter()
+            .filter(|p| p.as_os_str() != EMBEDDED_PRIOR)
+            .cloned()
+            .collect();
+        let registry = if paths.is_empty() && !embedded {
+            Registry::empty()
+        } else {
+            Registry::load(
+                &paths,
+                &RegistryOptions {
+                    pool,
+                    embedded_prior: embedded,
+                },
+            )
+        };
+        Ok(Services::new(
+            Arc::new(cpu),
+            Arc::new(registry),
+            DecodeLimits::default(),
+            Duration::from_secs(600),
+            None,
+        ))
     }
 
     /// The CPU pool (for the server's draining and metrics).
@@ -318,9 +390,19 @@ impl Services {
         &self.cpu
     }
 
+    /// The ONNX models (for `/models`, `/readyz` and draining).
+    pub fn models(&self) -> &Arc<Registry> {
+        &self.models
+    }
+
     /// The decoder limits.
     pub fn limits(&self) -> &DecodeLimits {
         &self.limits
+    }
+
+    /// How long a job may wait in a queue before it is answered `Timeout`.
+    pub fn queue_timeout(&self) -> Duration {
+        self.queue_timeout
     }
 
     /// The model a request without `model` gets.
@@ -459,15 +541,14 @@ impl Services {
         })
     }
 
+    /// The model a request names: the native prior, or a ready pool of the registry
+    /// (unknown → `NotFound`, failed to load → `Unavailable`).
     fn resolve_model(&self, opts: &DepthOptions) -> Result<Model> {
         let name = opts.model.as_deref().unwrap_or(self.default_model());
         if name == PRIOR {
             return Ok(Model::Prior);
         }
-        Err(Error::new(
-            ErrorKind::NotFound,
-            format!("unknown model '{name}' (available: {PRIOR})"),
-        ))
+        Ok(Model::Onnx(self.models.get(name)?))
     }
 
     async fn predict_resolved(
@@ -479,19 +560,106 @@ impl Services {
         match model {
             Model::Prior => {
                 let opts = opts.clone();
-                let (p, queue) = self.on_cpu(move || native_prior(&img, &opts)).await?;
-                let mut p = p;
+                let (mut p, queue) = self.on_cpu(move || native_prior(&img, &opts)).await?;
                 p.timings.queue += queue;
                 Ok(p)
             }
+            Model::Onnx(pool) => self.predict_onnx(img, opts, pool).await,
         }
     }
+
+    /// CPU job (enhance, model input, guide) → session pool → CPU job (refine, resize).
+    async fn predict_onnx(
+        &self,
+        img: Arc<RgbImage>,
+        opts: &DepthOptions,
+        pool: Arc<SessionPool>,
+    ) -> Result<Prediction> {
+        let m = pool.manifest();
+        let name = m.name.clone();
+        let space = m.input_space;
+        let [in_w, in_h] = m.input_size;
+        let [out_w, out_h] = m.output_size;
+        let convention = m.convention;
+        let range_max = m.value_range[1];
+        let input_size = (img.width(), img.height());
+        let mut timings = Timings::default();
+
+        let params = opts.enhance;
+        let refine = opts.refine;
+        let ((planes, guide, enhance, preprocess), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let enhanced;
+                let seen: &RgbImage = if params.method == Method::None {
+                    &img
+                } else {
+                    enhanced = crate::enhance::enhance(&img, &params)?;
+                    &enhanced
+                };
+                let enhance = t.elapsed();
+                let t = Instant::now();
+                let input = prepare_input(seen, space, in_w, in_h)?;
+                // The guide: I of the image the model saw, at the model's output resolution.
+                let guide = match refine {
+                    Refine::Guided => Some(resize_map(&input.luma(), out_w, out_h)?),
+                    Refine::None => None,
+                };
+                Ok((input.data, guide, enhance, t.elapsed()))
+            })
+            .await?;
+        timings.enhance = enhance;
+        timings.preprocess = preprocess;
+        timings.queue += queue;
+
+        let inference = pool.infer(planes, self.deadline()).await?;
+        timings.queue += inference.queue_wait;
+        timings.infer = inference.run_time;
+        let expected = out_w as usize * out_h as usize;
+        if inference.output.len() != expected {
+            return Err(Error::internal(format!(
+                "model '{name}' returned {} values, expected {out_w}×{out_h}",
+                inference.output.len()
+            )));
+        }
+
+        let opts = opts.clone();
+        let ((map, info, postprocess), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let raw = DepthMap::new(out_w, out_h, inference.output);
+                let map = match guide {
+                    Some(guide) => guided_filter(&guide, &raw, opts.guided)?,
+                    None => raw,
+                };
+                let map = to_output_size(map, opts.size, input_size)?;
+                let info = describe(
+                    &map,
+                    name,
+                    convention,
+                    range_max,
+                    input_size,
+                    (out_w, out_h),
+                    &opts,
+                )?;
+                Ok((map, info, t.elapsed()))
+            })
+            .await?;
+        timings.postprocess = postprocess;
+        timings.queue += queue;
+        Ok(Prediction { map, info, timings })
+    }
 }
+
+/// How `Services::local` names the embedded ONNX prior among model paths.
+pub const EMBEDDED_PRIOR: &str = crate::engine::registry::EMBEDDED_PRIOR_NAME;
 
 /// A resolved model.
 enum Model {
     /// The native domain projection.
     Prior,
+    /// An ONNX model's session pool.
+    Onnx(Arc<SessionPool>),
 }
 
 fn enhance_image(img: RgbImage, params: &EnhanceParams) -> Result<RgbImage> {
@@ -527,21 +695,20 @@ fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Prediction> {
     };
     timings.postprocess = t.elapsed();
 
-    let (w, h) = (img.width(), img.height());
+    let size = (img.width(), img.height());
     let info = describe(
         &map,
         PRIOR.to_string(),
         Convention::InverseRelative,
         prior::VALUE_MAX,
-        (w, h),
-        (w, h),
+        size,
+        size,
         opts,
     )?;
     Ok(Prediction { map, info, timings })
 }
 
 /// Bring `map` (at the model's native size) to the requested output size.
-#[allow(dead_code)]
 fn to_output_size(map: DepthMap, size: OutputSize, input: (u32, u32)) -> Result<DepthMap> {
     match size {
         OutputSize::Model => Ok(map),
@@ -577,75 +744,4 @@ fn describe(
         enhance: opts.enhance.method,
         refine: opts.refine,
     })
-}
-
-/// Minimal bounded CPU pool (stand-in until the engine's `CpuPool` lands): at most
-/// `workers` jobs run at once on tokio's blocking threads and at most `capacity` wait; a full
-/// queue answers `Overloaded` at once, a job past its deadline `Timeout` without running, a
-/// panic `Internal`.
-mod cpu {
-    use crate::error::{Error, ErrorKind, Result};
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::time::Instant;
-    use tokio::sync::Semaphore;
-
-    pub struct CpuPool {
-        name: String,
-        running: Arc<Semaphore>,
-        admitted: AtomicUsize,
-        limit: usize,
-    }
-
-    impl CpuPool {
-        pub fn new(name: &str, workers: usize, capacity: usize) -> CpuPool {
-            CpuPool {
-                name: name.to_string(),
-                running: Arc::new(Semaphore::new(workers.max(1))),
-                admitted: AtomicUsize::new(0),
-                limit: workers.max(1) + capacity,
-            }
-        }
-
-        pub fn name(&self) -> &str {
-            &self.name
-        }
-
-        pub async fn run<T: Send + 'static>(
-            &self,
-            deadline: Instant,
-            f: impl FnOnce() -> T + Send + 'static,
-        ) -> Result<T> {
-            if self.admitted.fetch_add(1, Ordering::AcqRel) >= self.limit {
-                self.admitted.fetch_sub(1, Ordering::AcqRel);
-                return Err(Error::new(
-                    ErrorKind::Overloaded,
-                    format!("{} queue is full", self.name),
-                ));
-            }
-            let result = async {
-                let permit = self
-                    .running
-                    .clone()
-                    .acquire_owned()
-                    .await
-                    .map_err(|_| Error::new(ErrorKind::Overloaded, "shutting down"))?;
-                if Instant::now() > deadline {
-                    return Err(Error::new(
-                        ErrorKind::Timeout,
-                        "waited longer than the queue timeout",
-                    ));
-                }
-                let job = tokio::task::spawn_blocking(move || {
-                    let _permit = permit;
-                    f()
-                });
-                job.await
-                    .map_err(|e| Error::internal(format!("request work failed: {e}")))
-            }
-            .await;
-            self.admitted.fetch_sub(1, Ordering::AcqRel);
-            result
-        }
-    }
 }
