@@ -1,14 +1,72 @@
 //! Depth mathematics on one thread (issue 3 item 9: prior + guided filter on a 640×480 frame
 //! ≤ 3 ms). Run: `cargo bench --bench depth`; figures are written down in docs/depth.md.
+//!
+//! Every case is measured twice: `wall/…` in wall-clock time (criterion's default) and
+//! `cpu/…` in the benchmark thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`), which does not
+//! count the time the thread spent waiting for a core. On a shared, oversubscribed machine
+//! the second is the figure that reflects the code; on a quiet one the two agree.
 
 use aquadepth::depth::guided::{GuidedParams, guided_filter};
 use aquadepth::depth::prior::prior;
 use aquadepth::depth::resize::{downsample2x2_mean, resize_map};
 use aquadepth::depth::rmi::{luma_map, prepare_input};
 use aquadepth::depth::{DepthMap, InputSpace};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
 use image::RgbImage;
 use std::hint::black_box;
+
+/// CPU time of the calling thread.
+struct ThreadCpu;
+
+#[repr(C)]
+struct Timespec {
+    tv_sec: i64,
+    tv_nsec: i64,
+}
+
+unsafe extern "C" {
+    fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+}
+
+const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is Linux's thread CPU clock.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+static WALL: WallTime = WallTime;
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns() - start
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Nanoseconds, like wall time.
+        WALL.formatter()
+    }
+}
 
 /// A deterministic textured frame with a blue-green cast (no fixtures on disk).
 fn frame(w: u32, h: u32) -> RgbImage {
@@ -18,9 +76,9 @@ fn frame(w: u32, h: u32) -> RgbImage {
     })
 }
 
-fn benches(c: &mut Criterion) {
+fn cases<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     let img = frame(640, 480);
-    let mut g = c.benchmark_group("depth_640x480");
+    let mut g = c.benchmark_group(format!("{prefix}/depth_640x480"));
     g.bench_function("prior+guided", |b| {
         b.iter(|| {
             let img = black_box(&img);
@@ -48,7 +106,7 @@ fn benches(c: &mut Criterion) {
     });
     g.finish();
 
-    let mut g = c.benchmark_group("depth_model_io");
+    let mut g = c.benchmark_group(format!("{prefix}/depth_model_io"));
     let big = frame(1280, 960);
     g.bench_function("prepare_input_1280x960_to_640x480_rmi", |b| {
         b.iter(|| prepare_input(black_box(&big), InputSpace::Rmi, 640, 480).unwrap())
@@ -63,5 +121,18 @@ fn benches(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(group, benches);
-criterion_main!(group);
+fn wall(c: &mut Criterion) {
+    cases(c, "wall");
+}
+
+fn cpu(c: &mut Criterion<ThreadCpu>) {
+    cases(c, "cpu");
+}
+
+criterion_group!(wall_group, wall);
+criterion_group! {
+    name = cpu_group;
+    config = Criterion::default().with_measurement(ThreadCpu);
+    targets = cpu
+}
+criterion_main!(wall_group, cpu_group);

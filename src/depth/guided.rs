@@ -96,6 +96,26 @@ pub fn guided_filter_plane(
     assert!(w > 0 && h > 0, "guided_filter_plane: zero size");
     assert_eq!(guide.len(), w * h, "guided_filter_plane: guide size");
     assert_eq!(src.len(), w * h, "guided_filter_plane: src size");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { guided_avx2(guide, src, w, h, r, eps) };
+    }
+    guided_impl(guide, src, w, h, r, eps)
+}
+
+/// The same code compiled for AVX2 (4 f64 lanes instead of SSE2's 2): the default x86-64
+/// target has no AVX, and the sums are f64 for accuracy, so this is where the speed is.
+/// Only plain adds and multiplies are used (no FMA contraction), so both versions give
+/// bit-identical results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn guided_avx2(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
+    guided_impl(guide, src, w, h, r, eps)
+}
+
+#[inline(always)]
+fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
 
     // Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.
     let mut a = vec![0.0f32; w * h];
@@ -117,11 +137,13 @@ pub fn guided_filter_plane(
             let br = &mut b[y * w..(y + 1) * w];
             for ((m, ao), bo) in means.iter().zip(ar).zip(br) {
                 let [mi, mp, mip, mii] = *m;
-                let cov = mip - mi * mp;
-                let var = mii - mi * mi;
-                let av = cov / (var + eps);
-                *ao = av as f32;
-                *bo = (mp - av * mi) as f32;
+                // The cancelling differences in f64; the division in f32 (its relative error
+                // is far below the filter's own tolerance, and it vectorises).
+                let cov = (mip - mi * mp) as f32;
+                let var = (mii - mi * mi + eps) as f32;
+                let av = cov / var;
+                *ao = av;
+                *bo = (mp - av as f64 * mi) as f32;
             }
         },
     );
@@ -184,6 +206,11 @@ fn window_count(i: usize, r: usize, n: usize) -> usize {
 /// `fill(y, row)` writes the `C` channel values of source row `y`; `emit(y, means)` receives
 /// the box means of output row `y`. A row is filled once when it enters the vertical window
 /// and once more when it leaves it (recomputing is cheaper than keeping `2r+1` rows).
+///
+/// The column sums live in a buffer with `r + 1` zero columns on each side, so the horizontal
+/// running sum needs no border cases: columns outside the image contribute zero, and the
+/// clipped window's true pixel count is applied as a separate factor.
+#[inline(always)]
 fn box_means<const C: usize>(
     w: usize,
     h: usize,
@@ -191,14 +218,16 @@ fn box_means<const C: usize>(
     mut fill: impl FnMut(usize, &mut [[f64; C]]),
     mut emit: impl FnMut(usize, &[[f64; C]]),
 ) {
-    let mut colsum = vec![[0.0f64; C]; w];
-    let mut row = vec![[0.0f64; C]; w];
+    let pad = r + 1;
+    let mut padded = vec![[0.0f64; C]; w + 2 * pad];
+    let mut enter = vec![[0.0f64; C]; w];
+    let mut leave = vec![[0.0f64; C]; w];
     let mut means = vec![[0.0f64; C]; w];
     let inv_cx: Vec<f64> = (0..w).map(|x| 1.0 / window_count(x, r, w) as f64).collect();
 
     for y in 0..=r.min(h - 1) {
-        fill(y, &mut row);
-        for (s, v) in colsum.iter_mut().zip(&row) {
+        fill(y, &mut enter);
+        for (s, v) in padded[pad..pad + w].iter_mut().zip(&enter) {
             for c in 0..C {
                 s[c] += v[c];
             }
@@ -206,62 +235,105 @@ fn box_means<const C: usize>(
     }
     for y in 0..h {
         let inv_cy = 1.0 / window_count(y, r, h) as f64;
-        horizontal(&colsum, r, &inv_cx, inv_cy, &mut means);
+        horizontal(&padded, r, &inv_cx, inv_cy, &mut means);
         emit(y, &means);
         if y + 1 == h {
             break;
         }
         // Window of row y+1 is [y+1−r, y+1+r]: row y+1+r enters, row y−r leaves.
-        if y + 1 + r < h {
-            fill(y + 1 + r, &mut row);
-            for (s, v) in colsum.iter_mut().zip(&row) {
-                for c in 0..C {
-                    s[c] += v[c];
+        let cols = &mut padded[pad..pad + w];
+        match (y + 1 + r < h, y >= r) {
+            (true, true) => {
+                fill(y + 1 + r, &mut enter);
+                fill(y - r, &mut leave);
+                for ((s, a), b) in cols.iter_mut().zip(&enter).zip(&leave) {
+                    for c in 0..C {
+                        s[c] += a[c] - b[c];
+                    }
                 }
             }
-        }
-        if y >= r {
-            fill(y - r, &mut row);
-            for (s, v) in colsum.iter_mut().zip(&row) {
-                for c in 0..C {
-                    s[c] -= v[c];
+            (true, false) => {
+                fill(y + 1 + r, &mut enter);
+                for (s, a) in cols.iter_mut().zip(&enter) {
+                    for c in 0..C {
+                        s[c] += a[c];
+                    }
                 }
             }
+            (false, true) => {
+                fill(y - r, &mut leave);
+                for (s, b) in cols.iter_mut().zip(&leave) {
+                    for c in 0..C {
+                        s[c] -= b[c];
+                    }
+                }
+            }
+            (false, false) => {}
         }
     }
 }
 
-/// Horizontal running sum of one row of column sums, scaled to means.
-#[inline]
+/// Independent running sums per row: the row is cut into this many segments walked in
+/// lockstep, so the additions of one segment hide the latency of the others.
+const LANES: usize = 4;
+
+/// Horizontal running sum of one row of zero-padded column sums, scaled to means.
+///
+/// The window of column `x` is `padded[x+1 ..= x+2r+1]`; moving to `x+1`, `padded[x+2r+2]`
+/// enters and `padded[x+1]` leaves (combined before the add: one dependent addition per
+/// pixel and segment).
+#[inline(always)]
 fn horizontal<const C: usize>(
-    colsum: &[[f64; C]],
+    padded: &[[f64; C]],
     r: usize,
     inv_cx: &[f64],
     inv_cy: f64,
     out: &mut [[f64; C]],
 ) {
-    let w = colsum.len();
-    let mut acc = [0.0f64; C];
-    for s in &colsum[..=r.min(w - 1)] {
-        for c in 0..C {
-            acc[c] += s[c];
-        }
-    }
-    for x in 0..w {
-        let k = inv_cx[x] * inv_cy;
-        for c in 0..C {
-            out[x][c] = acc[c] * k;
-        }
-        if x + 1 + r < w {
-            let s = &colsum[x + 1 + r];
-            for c in 0..C {
-                acc[c] += s[c];
+    let w = out.len();
+    let span = 2 * r + 1;
+    let seg = w.div_ceil(LANES);
+    // Segment k covers x in k·seg .. min((k+1)·seg, w); all but possibly the last are full.
+    let mut acc = [[0.0f64; C]; LANES];
+    for (k, a) in acc.iter_mut().enumerate() {
+        let x0 = k * seg;
+        if x0 < w {
+            for s in &padded[x0 + 1..x0 + 1 + span] {
+                for c in 0..C {
+                    a[c] += s[c];
+                }
             }
         }
-        if x >= r {
-            let s = &colsum[x - r];
-            for c in 0..C {
-                acc[c] -= s[c];
+    }
+    let step = |acc: &mut [f64; C], x: usize, out: &mut [[f64; C]]| {
+        let k = inv_cx[x] * inv_cy;
+        let (a, b) = (&padded[x + span + 1], &padded[x + 1]);
+        for c in 0..C {
+            out[x][c] = acc[c] * k;
+            acc[c] += a[c] - b[c];
+        }
+    };
+    if (LANES - 1) * seg >= w {
+        // Rows too short for every segment to be non-empty: one running sum.
+        let mut a = acc[0];
+        for x in 0..w {
+            step(&mut a, x, out);
+        }
+        return;
+    }
+    // The last segment has 1..=seg columns; all segments are valid below its length.
+    let full = w - (LANES - 1) * seg;
+    // Every segment is valid for i < full (the last one may be shorter than seg).
+    for i in 0..full {
+        for (k, a) in acc.iter_mut().enumerate() {
+            step(a, k * seg + i, out);
+        }
+    }
+    for i in full..seg {
+        for (k, a) in acc.iter_mut().enumerate() {
+            let x = k * seg + i;
+            if x < w {
+                step(a, x, out);
             }
         }
     }
