@@ -22,7 +22,7 @@ pub struct BenchEnhanceArgs {
     #[arg(long, default_value = "fusion")]
     pub method: Method,
     /// Gaussian σ of the unsharp step.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub sigma: f32,
     /// Encoding timed per frame: png or jpeg.
     #[arg(long, default_value = "png", value_parser = ["png", "jpeg"])]

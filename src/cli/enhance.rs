@@ -17,10 +17,10 @@ pub struct EnhanceArgs {
     #[arg(long, default_value = "fusion")]
     pub method: Method,
     /// Gaussian σ of the unsharp step, in [0, 64].
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub sigma: f32,
     /// Saturation fraction of the white balance, in (0, 0.5).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(long, default_value_t = 0.005, allow_negative_numbers = true)]
     pub alpha: f32,
     /// Compensate only the red channel, not the blue one.
     #[arg(long)]

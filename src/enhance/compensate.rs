@@ -144,31 +144,31 @@ impl Compensation {
     }
 }
 
-/// The step-1 image as tables: `red[(r << 8) | g]`, `green[g]`, `blue[(b << 8) | g]`, in [0, 1].
+/// The step-1 image scaled to 0..255 (what step 2 works on), as tables:
+/// `red255[(r << 8) | g]`, `green255[g]`, `blue255[(b << 8) | g]`.
 #[derive(Debug, Clone)]
 pub struct Step1Tables {
-    pub red: Vec<f32>,
-    pub green: [f32; 256],
-    pub blue: Vec<f32>,
+    pub red255: Vec<f32>,
+    pub green255: [f32; 256],
+    pub blue255: Vec<f32>,
 }
 
 impl Step1Tables {
     pub fn new(comp: Compensation) -> Self {
+        let units: [f32; 256] = std::array::from_fn(|v| unit(v as u8));
         let table = |gain: f32| {
             let mut t = vec![0.0f32; PAIRS];
-            for (i, slot) in t.iter_mut().enumerate() {
-                *slot = compensate_value(unit((i >> 8) as u8), unit(i as u8), gain);
+            for (row, &c) in t.chunks_exact_mut(256).zip(&units) {
+                for (slot, &g) in row.iter_mut().zip(&units) {
+                    *slot = compensate_value(c, g, gain) * 255.0;
+                }
             }
             t
         };
-        let mut green = [0.0f32; 256];
-        for (g, slot) in green.iter_mut().enumerate() {
-            *slot = unit(g as u8);
-        }
         Step1Tables {
-            red: table(comp.gain_r),
-            green,
-            blue: table(comp.gain_b),
+            red255: table(comp.gain_r),
+            green255: units.map(|g| g * 255.0),
+            blue255: table(comp.gain_b),
         }
     }
 }

@@ -56,9 +56,18 @@ pub fn scale_channel(c: u8, v: u8, v_new: u8) -> u8 {
 /// with max `v`, after equalisation.
 pub fn scale_table(lut: &[u8; 256]) -> Vec<u8> {
     let mut t = vec![0u8; 256 * 256];
-    for (v, row) in t.chunks_exact_mut(256).enumerate() {
-        for (c, slot) in row.iter_mut().enumerate().take(v + 1) {
-            *slot = scale_channel(c as u8, v as u8, lut[v]);
+    for (v, row) in t.chunks_exact_mut(256).enumerate().skip(1) {
+        // scale_channel(c, v, n) = floor((2cn + v) / 2v), kept as quotient and remainder while
+        // c counts up: no division per entry.
+        let (step, den) = (2 * u32::from(lut[v]), 2 * v as u32);
+        let (mut q, mut rem) = (0u32, v as u32);
+        for slot in row.iter_mut().take(v + 1) {
+            while rem >= den {
+                rem -= den;
+                q += 1;
+            }
+            *slot = q.min(255) as u8;
+            rem += step;
         }
     }
     t

@@ -99,35 +99,63 @@ impl<'a> OrderStatistics<'a> {
 
     /// The k-th smallest element (0-based); `k < len()`.
     pub fn kth(&self, k: u64) -> f32 {
-        debug_assert!(k < self.total);
-        let b = self.cum.partition_point(|&c| c <= k) - 1;
-        let mut items: Vec<(f32, u64)> = self
-            .values
-            .iter()
-            .zip(self.counts)
-            .filter(|&(&v, &c)| c > 0 && bucket(v) == b)
-            .map(|(&v, &c)| (v, c))
-            .collect();
-        items.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        let mut rank = k - self.cum[b];
-        for (v, c) in items {
-            if rank < c {
-                return v;
+        self.kth_many([k])[0]
+    }
+
+    /// Several order statistics with one scan of the entries: each wanted rank's bucket is
+    /// found from the cumulative counts, and only those buckets' entries are sorted.
+    pub fn kth_many<const N: usize>(&self, ks: [u64; N]) -> [f32; N] {
+        let buckets = ks.map(|k| {
+            assert!(k < self.total, "rank {k} of {} elements", self.total);
+            self.cum.partition_point(|&c| c <= k) - 1
+        });
+        let mut items: Vec<(usize, f32, u64)> = Vec::new();
+        for (&v, &c) in self.values.iter().zip(self.counts) {
+            if c > 0 {
+                let b = bucket(v);
+                if buckets.contains(&b) {
+                    items.push((b, v, c));
+                }
             }
-            rank -= c;
         }
-        unreachable!("bucket counts and entries disagree")
+        items.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        std::array::from_fn(|i| {
+            let (b, k) = (buckets[i], ks[i]);
+            let mut rank = k - self.cum[b];
+            for &(_, v, c) in items.iter().filter(|it| it.0 == b) {
+                if rank < c {
+                    return v;
+                }
+                rank -= c;
+            }
+            unreachable!("bucket counts and entries disagree")
+        })
     }
 
     /// The q-quantile with numpy's default linear interpolation. `len()` must be > 0.
     pub fn quantile(&self, q: f64) -> f32 {
+        self.quantiles([q])[0]
+    }
+
+    /// Several quantiles at once (one scan of the entries).
+    pub fn quantiles<const N: usize>(&self, qs: [f64; N]) -> [f32; N] {
         let n = self.total;
-        let pos = q * (n - 1) as f64;
-        let lo = (pos.floor() as u64).min(n - 1);
-        let hi = (lo + 1).min(n - 1);
-        let a = self.kth(lo);
-        let b = if hi == lo { a } else { self.kth(hi) };
-        lerp(f64::from(a), f64::from(b), pos - lo as f64) as f32
+        let pos = qs.map(|q| q * (n - 1) as f64);
+        let lo = pos.map(|p| (p.floor() as u64).min(n - 1));
+        let mut ks = [0u64; 8];
+        for i in 0..N.min(4) {
+            ks[2 * i] = lo[i];
+            ks[2 * i + 1] = (lo[i] + 1).min(n - 1);
+        }
+        assert!(N <= 4, "at most 4 quantiles at once");
+        let v = self.kth_many(ks);
+        std::array::from_fn(|i| {
+            lerp(
+                f64::from(v[2 * i]),
+                f64::from(v[2 * i + 1]),
+                pos[i] - lo[i] as f64,
+            ) as f32
+        })
     }
 }
 
@@ -170,10 +198,9 @@ pub struct WhiteBalance {
 
 impl WhiteBalance {
     pub fn new(hist: &PairHistograms, step1: &Step1Tables, alpha: f32) -> Self {
-        let scale = |t: &[f32]| t.iter().map(|v| v * 255.0).collect::<Vec<f32>>();
-        let red = scale(&step1.red);
-        let blue = scale(&step1.blue);
-        let green = scale(&step1.green);
+        let red = &step1.red255;
+        let blue = &step1.blue255;
+        let green = &step1.green255;
         let green_counts = hist.marginal(1);
 
         let mean = |values: &[f32], counts: &[u64]| {
@@ -185,9 +212,9 @@ impl WhiteBalance {
             s / hist.pixels.max(1) as f64
         };
         let avg = [
-            mean(&red, &hist.rg),
-            mean(&green, &green_counts),
-            mean(&blue, &hist.bg),
+            mean(red, &hist.rg),
+            mean(green, &green_counts),
+            mean(blue, &hist.bg),
         ];
         let ratios = gray_world_ratios(avg);
         let alpha = f64::from(alpha);
@@ -204,9 +231,9 @@ impl WhiteBalance {
             }
         };
         let stretch = [
-            channel(&red, &hist.rg, levels[0]),
-            channel(&green, &green_counts, levels[1]),
-            channel(&blue, &hist.bg, levels[2]),
+            channel(red, &hist.rg, levels[0]),
+            channel(green, &green_counts, levels[1]),
+            channel(blue, &hist.bg, levels[2]),
         ];
         WhiteBalance {
             avg,
@@ -228,15 +255,15 @@ pub struct PairLuts {
 impl PairLuts {
     /// Step 1 rounded to 8 bits (method `compensate`).
     pub fn compensate(step1: &Step1Tables) -> Self {
-        let map = |t: &[f32]| t.iter().map(|&v| round_u8(v * 255.0)).collect::<Vec<u8>>();
+        let map = |t: &[f32]| t.iter().map(|&v| round_u8(v)).collect::<Vec<u8>>();
         let mut green = [0u8; 256];
-        for (o, &v) in green.iter_mut().zip(&step1.green) {
-            *o = round_u8(v * 255.0);
+        for (o, &v) in green.iter_mut().zip(&step1.green255) {
+            *o = round_u8(v);
         }
         PairLuts {
-            red: map(&step1.red),
+            red: map(&step1.red255),
             green,
-            blue: map(&step1.blue),
+            blue: map(&step1.blue255),
         }
     }
 
@@ -245,18 +272,18 @@ impl PairLuts {
         let map = |t: &[f32], s: Stretch| {
             let mut out = vec![0u8; PAIRS];
             for (o, &v) in out.iter_mut().zip(t) {
-                *o = s.apply(v * 255.0);
+                *o = s.apply(v);
             }
             out
         };
         let mut green = [0u8; 256];
-        for (o, &v) in green.iter_mut().zip(&step1.green) {
-            *o = wb.stretch[1].apply(v * 255.0);
+        for (o, &v) in green.iter_mut().zip(&step1.green255) {
+            *o = wb.stretch[1].apply(v);
         }
         PairLuts {
-            red: map(&step1.red, wb.stretch[0]),
+            red: map(&step1.red255, wb.stretch[0]),
             green,
-            blue: map(&step1.blue, wb.stretch[2]),
+            blue: map(&step1.blue255, wb.stretch[2]),
         }
     }
 
