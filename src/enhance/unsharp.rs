@@ -8,7 +8,6 @@
 //! multiplications. Every output row is computed the same way whoever computes it, so
 //! splitting rows over threads gives bit-identical results.
 
-use super::whitebalance::round_u8;
 use image::RgbImage;
 
 /// Kernel radius `ceil(4σ)` (0 for σ = 0).
@@ -166,14 +165,31 @@ fn unsharp_row_body(
     horizontal(&s.pad, &blur.half, &mut s.blurred);
     let centre = &src[y * row_len..(y + 1) * row_len];
     for ((o, &i), &b) in out.iter_mut().zip(centre).zip(&s.blurred) {
-        *o = round_u8(2.0 * f32::from(i) - b);
+        // round_u8 written so that it vectorises: `max` maps NaN to 0 as well.
+        let x = (2.0 * f32::from(i) - b).max(0.0).min(255.0) + 0.5;
+        // SAFETY: x is finite and in [0.5, 255.5], so it fits an i32.
+        *o = unsafe { x.to_int_unchecked::<i32>() } as u8;
     }
 }
 
-// AVX2 doubles the vector width of the loops above. It is enabled per function and chosen at
-// run time, so one portable binary (e.g. a Docker image) runs everywhere and uses it where
-// present. No FMA: products and sums are rounded separately on every path, so every CPU gives
-// the same bits.
+// AVX2 (and AVX-512 where present) widen the vectors of the loops above 2× (4×) over the
+// SSE2 baseline. They are enabled per function and chosen at run time, so one portable binary
+// (e.g. a Docker image) runs everywhere and uses them where present. No FMA: products and sums
+// are rounded separately on every path, so every CPU gives the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn unsharp_row_avx512(
+    src: &[u8],
+    width: usize,
+    height: usize,
+    y: usize,
+    blur: &Blur,
+    s: &mut RowScratch,
+    out: &mut [u8],
+) {
+    unsharp_row_body(src, width, height, y, blur, s, out)
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn unsharp_row_avx2(
@@ -198,6 +214,14 @@ pub(crate) fn unsharp_row(
     s: &mut RowScratch,
     out: &mut [u8],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+    {
+        // SAFETY: the CPU supports AVX-512F/BW, checked just above.
+        unsafe { unsharp_row_avx512(src, width, height, y, blur, s, out) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.

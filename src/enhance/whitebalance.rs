@@ -74,7 +74,10 @@ impl<'a> OrderStatistics<'a> {
     pub fn new(values: &'a [f32], counts: &'a [u64]) -> Self {
         let mut cum = vec![0u64; BUCKETS + 1];
         for (&v, &c) in values.iter().zip(counts) {
-            cum[bucket(v) + 1] += c;
+            // Most (channel, green) pairs never occur in a frame: skip their bucket scatter.
+            if c > 0 {
+                cum[bucket(v) + 1] += c;
+            }
         }
         for b in 0..BUCKETS {
             cum[b + 1] += cum[b];
