@@ -35,7 +35,7 @@ use crate::depth::guided::{GuidedParams, guided_filter};
 use crate::depth::resize::resize_map;
 use crate::depth::rmi::{luma_map, prepare_input};
 use crate::depth::{Convention, DepthMap, prior};
-use crate::engine::{CpuPool, PoolConfig, Registry, RegistryOptions, SessionPool};
+use crate::engine::{PoolConfig, Registry, RegistryOptions, SessionPool};
 use crate::enhance::{EnhanceParams, Method};
 use crate::error::{Error, ErrorKind, Result};
 use bytes::Bytes;
@@ -45,6 +45,8 @@ use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+pub use crate::engine::CpuPool;
 
 /// Name of the native prior backend (always available, needs no weights).
 pub const PRIOR: &str = "prior";
@@ -256,19 +258,12 @@ pub struct Encoded {
 
 /// MIME type of a depth encoding.
 pub fn depth_content_type(format: DepthFormat) -> &'static str {
-    match format {
-        DepthFormat::Png16 | DepthFormat::Colormap => "image/png",
-        DepthFormat::Exr => "image/x-exr",
-        DepthFormat::Npy => "application/x-npy",
-    }
+    format.content_type()
 }
 
 /// MIME type of an image encoding.
 pub fn image_content_type(format: ImageFormat) -> &'static str {
-    match format {
-        ImageFormat::Png => "image/png",
-        ImageFormat::Jpeg => "image/jpeg",
-    }
+    format.content_type()
 }
 
 /// Everything the shared operations need; cheap to clone (shared pools).
@@ -294,21 +289,26 @@ impl fmt::Debug for Services {
 }
 
 impl Services {
-    /// Assemble from parts.
+    /// Assemble from parts, with no ONNX models (add them with [`Services::with_models`]).
     pub fn new(
         cpu: Arc<CpuPool>,
-        models: Arc<Registry>,
         limits: DecodeLimits,
         queue_timeout: Duration,
         default_model: Option<String>,
     ) -> Services {
         Services {
             cpu,
-            models,
+            models: Arc::new(Registry::empty()),
             limits,
             queue_timeout,
             default_model,
         }
+    }
+
+    /// The same services serving the ONNX models of `models`.
+    pub fn with_models(mut self, models: Arc<Registry>) -> Services {
+        self.models = models;
+        self
     }
 
     /// The server's services from its configuration: a CPU pool of `workers` threads with
@@ -332,11 +332,11 @@ impl Services {
         };
         let services = Services::new(
             Arc::new(cpu),
-            Arc::new(models),
             limits,
             Duration::from_millis(cfg.queue_timeout_ms),
             cfg.default_model.clone(),
-        );
+        )
+        .with_models(Arc::new(models));
         if let Some(name) = &cfg.default_model
             && name != PRIOR
             && services.models.status(name).is_none()
@@ -353,11 +353,28 @@ impl Services {
         Ok(services)
     }
 
-    /// For one-shot use (CLI, tests, benches): a CPU pool of `workers` threads, the ONNX
-    /// models in `models` (manifest files or folders; none = native prior only), default
-    /// decoder limits and a queue timeout of ten minutes (nothing else competes for the pools).
-    /// The embedded `prior-onnx` is loaded only when `models` asks for it by that name.
-    pub fn local(workers: usize, models: &[PathBuf], pool: PoolConfig) -> Result<Services> {
+    /// For one-shot use (CLI, tests, benches) with the native prior only: a CPU pool of
+    /// `workers` threads, default decoder limits and a queue timeout of ten minutes (nothing
+    /// else competes for the pool). Panics only if the OS refuses to start a thread.
+    pub fn local(workers: usize) -> Services {
+        let cpu = CpuPool::new("cpu", workers.max(1), 64)
+            .unwrap_or_else(|e| panic!("cannot start the CPU pool: {e}"));
+        Services::new(
+            Arc::new(cpu),
+            DecodeLimits::default(),
+            Duration::from_secs(600),
+            None,
+        )
+    }
+
+    /// [`Services::local`] plus the ONNX models in `models` (manifest files or folders; the
+    /// name [`EMBEDDED_PRIOR`] stands for the embedded `models/prior`). A model that fails to
+    /// load is reported when a request names it (503), as in the server.
+    pub fn local_with_models(
+        workers: usize,
+        models: &[PathBuf],
+        pool: PoolConfig,
+    ) -> Result<Services> {
         let cpu = CpuPool::new("cpu", workers.max(1), 64)?;
         let embedded = models.iter().any(|p| p.as_os_str() == EMBEDDED_PRIOR);
         let paths: Vec<PathBuf> = models
@@ -365,24 +382,20 @@ impl Services {
             .filter(|p| p.as_os_str() != EMBEDDED_PRIOR)
             .cloned()
             .collect();
-        let registry = if paths.is_empty() && !embedded {
-            Registry::empty()
-        } else {
-            Registry::load(
-                &paths,
-                &RegistryOptions {
-                    pool,
-                    embedded_prior: embedded,
-                },
-            )
-        };
+        let registry = Registry::load(
+            &paths,
+            &RegistryOptions {
+                pool,
+                embedded_prior: embedded,
+            },
+        );
         Ok(Services::new(
             Arc::new(cpu),
-            Arc::new(registry),
             DecodeLimits::default(),
             Duration::from_secs(600),
             None,
-        ))
+        )
+        .with_models(Arc::new(registry)))
     }
 
     /// The CPU pool (for the server's draining and metrics).

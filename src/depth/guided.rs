@@ -116,7 +116,6 @@ fn guided_avx2(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
 
 #[inline(always)]
 fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
-
     // Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.
     let mut a = vec![0.0f32; w * h];
     let mut b = vec![0.0f32; w * h];
