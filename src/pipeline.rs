@@ -353,28 +353,12 @@ impl Services {
         Ok(services)
     }
 
-    /// For one-shot use (CLI, tests, benches) with the native prior only: a CPU pool of
-    /// `workers` threads, default decoder limits and a queue timeout of ten minutes (nothing
-    /// else competes for the pool). Panics only if the OS refuses to start a thread.
-    pub fn local(workers: usize) -> Services {
-        let cpu = CpuPool::new("cpu", workers.max(1), 64)
-            .unwrap_or_else(|e| panic!("cannot start the CPU pool: {e}"));
-        Services::new(
-            Arc::new(cpu),
-            DecodeLimits::default(),
-            Duration::from_secs(600),
-            None,
-        )
-    }
-
-    /// [`Services::local`] plus the ONNX models in `models` (manifest files or folders; the
-    /// name [`EMBEDDED_PRIOR`] stands for the embedded `models/prior`). A model that fails to
-    /// load is reported when a request names it (503), as in the server.
-    pub fn local_with_models(
-        workers: usize,
-        models: &[PathBuf],
-        pool: PoolConfig,
-    ) -> Result<Services> {
+    /// For one-shot use (CLI, tests, benches): a CPU pool of `workers` threads, the ONNX
+    /// models in `models` (manifest files or folders; the name [`EMBEDDED_PRIOR`] stands for
+    /// the embedded `models/prior`; none = the native prior only), default decoder limits and
+    /// a queue timeout of ten minutes (nothing else competes for the pools). A model that fails
+    /// to load is reported when a request names it (503), as in the server.
+    pub fn local(workers: usize, models: &[PathBuf], pool: PoolConfig) -> Result<Services> {
         let cpu = CpuPool::new("cpu", workers.max(1), 64)?;
         let embedded = models.iter().any(|p| p.as_os_str() == EMBEDDED_PRIOR);
         let paths: Vec<PathBuf> = models
@@ -382,6 +366,15 @@ impl Services {
             .filter(|p| p.as_os_str() != EMBEDDED_PRIOR)
             .cloned()
             .collect();
+        let services = Services::new(
+            Arc::new(cpu),
+            DecodeLimits::default(),
+            Duration::from_secs(600),
+            None,
+        );
+        if paths.is_empty() && !embedded {
+            return Ok(services);
+        }
         let registry = Registry::load(
             &paths,
             &RegistryOptions {
@@ -389,13 +382,7 @@ impl Services {
                 embedded_prior: embedded,
             },
         );
-        Ok(Services::new(
-            Arc::new(cpu),
-            DecodeLimits::default(),
-            Duration::from_secs(600),
-            None,
-        )
-        .with_models(Arc::new(registry)))
+        Ok(services.with_models(Arc::new(registry)))
     }
 
     /// The CPU pool (for the server's draining and metrics).

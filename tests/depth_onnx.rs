@@ -35,7 +35,7 @@ fn services() -> Services {
         workers: Some(1),
         ..PoolConfig::default()
     };
-    let s = Services::local_with_models(1, &[repo_prior()], pool).unwrap();
+    let s = Services::local(1, &[repo_prior()], pool).unwrap();
     assert!(s.models().ready().is_ok(), "{:?}", s.models().ready());
     s
 }
@@ -147,8 +147,7 @@ dynamic_batch = true
         workers: Some(1),
         ..PoolConfig::default()
     };
-    let s =
-        Services::local_with_models(1, &[dir.path().to_path_buf(), repo_prior()], pool).unwrap();
+    let s = Services::local(1, &[dir.path().to_path_buf(), repo_prior()], pool).unwrap();
     let img = Arc::new(underwater_scene(64, 48, 1));
     let mut o = opts(Refine::None, OutputSize::Model);
     o.model = Some("broken".into());

@@ -8,6 +8,7 @@ use aquadepth::depth::guided::{GuidedParams, guided_filter};
 use aquadepth::depth::prior;
 use aquadepth::depth::rmi::luma_map;
 use aquadepth::depth::{Convention, DepthMap};
+use aquadepth::engine::PoolConfig;
 use aquadepth::enhance::{EnhanceParams, Method};
 use aquadepth::pipeline::{DepthOptions, OutputSize, Refine, Services};
 use depth_support::underwater_scene;
@@ -36,7 +37,7 @@ fn assert_close(a: &DepthMap, b: &DepthMap, tol: f32) {
 
 #[tokio::test]
 async fn prior_depth_has_the_input_size_and_is_the_guided_prior() {
-    let services = Services::local(2);
+    let services = Services::local(2, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(200, 150, 1));
     let p = services
         .predict_image(img.clone(), &no_enhance())
@@ -64,7 +65,7 @@ async fn prior_depth_has_the_input_size_and_is_the_guided_prior() {
 
 #[tokio::test]
 async fn prior_size_model_is_its_native_input_resolution() {
-    let services = Services::local(1);
+    let services = Services::local(1, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(64, 48, 2));
     let opts = DepthOptions {
         size: OutputSize::Model,
@@ -76,7 +77,7 @@ async fn prior_size_model_is_its_native_input_resolution() {
 
 #[tokio::test]
 async fn refine_none_returns_the_raw_prior() {
-    let services = Services::local(1);
+    let services = Services::local(1, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(50, 40, 3));
     let opts = DepthOptions {
         refine: Refine::None,
@@ -89,7 +90,7 @@ async fn refine_none_returns_the_raw_prior() {
 
 #[tokio::test]
 async fn guided_parameters_reach_the_filter() {
-    let services = Services::local(1);
+    let services = Services::local(1, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(50, 40, 4));
     let gp = GuidedParams {
         radius: 2,
@@ -106,7 +107,7 @@ async fn guided_parameters_reach_the_filter() {
 
 #[tokio::test]
 async fn unknown_model_is_not_found() {
-    let services = Services::local(1);
+    let services = Services::local(1, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(8, 8, 5));
     let opts = DepthOptions {
         model: Some("no-such-model".into()),
@@ -120,7 +121,7 @@ async fn unknown_model_is_not_found() {
 
 #[tokio::test]
 async fn bad_parameters_are_400_before_any_work() {
-    let services = Services::local(1);
+    let services = Services::local(1, &[], PoolConfig::default()).unwrap();
     let img = Arc::new(underwater_scene(8, 8, 6));
     let opts = DepthOptions {
         guided: GuidedParams {
