@@ -1,8 +1,120 @@
-//! `aquadepth bench depth`.
+//! `aquadepth bench depth IMAGE`: the shared depth pipeline on one image, `--frames` times in
+//! process, printing ONE JSON line of per-frame medians in milliseconds:
+//! `decode_ms`, `enhance_ms`, `preprocess_ms` (enhancement + model input preparation: all the
+//! work before the model), `queue_ms`, `infer_ms` (the model: the native prior, or the ONNX
+//! session run), `postprocess_ms` (refinement + resize), `encode_ms`, and `total_ms` (the
+//! wall time of the whole call, so it also holds the pools' hand-offs), plus the image size,
+//! model and settings. Each stage's median is taken on its own, so the medians need not add up
+//! to `total_ms`.
+
+use super::depth::{ModelArgs, depth_once};
+use crate::codec::DepthFormat;
+use anyhow::{Context, bail};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
-pub struct BenchDepthArgs {}
+pub struct BenchDepthArgs {
+    /// Input image (PNG, JPEG, TIFF or WebP).
+    pub image: PathBuf,
+    /// Frames measured.
+    #[arg(long, default_value_t = 50)]
+    pub frames: usize,
+    /// Frames run before measuring (not reported).
+    #[arg(long, default_value_t = 3)]
+    pub warmup: usize,
+    /// Encoding of the map: png16, exr, npy or colormap.
+    #[arg(long, default_value = "png16")]
+    pub format: DepthFormat,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
 
-pub fn run(_args: BenchDepthArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+fn median_ms(mut v: Vec<Duration>) -> f64 {
+    v.sort_unstable();
+    let n = v.len();
+    let mid = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2
+    };
+    mid.as_secs_f64() * 1e3
+}
+
+/// Round to microseconds for the JSON line.
+fn ms(v: f64) -> f64 {
+    (v * 1e3).round() / 1e3
+}
+
+pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let intra = args.model.intra_threads.unwrap_or(1).max(1);
+    let (services, model) = args.model.services(1)?;
+    let opts = args.model.options(model.clone());
+    opts.validate()?;
+    let bytes: bytes::Bytes = std::fs::read(&args.image)
+        .with_context(|| format!("reading {}", args.image.display()))?
+        .into();
+
+    for _ in 0..args.warmup {
+        depth_once(&services, bytes.clone(), &opts, args.format)?;
+    }
+    let mut stages: [Vec<Duration>; 8] = Default::default();
+    let mut info = None;
+    for _ in 0..args.frames {
+        let t = Instant::now();
+        let out = depth_once(&services, bytes.clone(), &opts, args.format)?;
+        let total = t.elapsed();
+        let tm = out.timings;
+        for (v, d) in stages.iter_mut().zip([
+            tm.decode,
+            tm.enhance,
+            tm.enhance + tm.preprocess,
+            tm.queue,
+            tm.infer,
+            tm.postprocess,
+            tm.encode,
+            total,
+        ]) {
+            v.push(d);
+        }
+        info = Some(out.info);
+    }
+    let info = info.expect("at least one frame");
+    let [
+        decode,
+        enhance,
+        preprocess,
+        queue,
+        infer,
+        postprocess,
+        encode,
+        total,
+    ] = stages.map(|v| ms(median_ms(v)));
+    let line = serde_json::json!({
+        "image": args.image.display().to_string(),
+        "width": info.input_width,
+        "height": info.input_height,
+        "model": model,
+        "model_width": info.model_width,
+        "model_height": info.model_height,
+        "enhance": args.model.enhance.name(),
+        "refine": args.model.refine.name(),
+        "size": args.model.size.name(),
+        "format": args.format.name(),
+        "intra_threads": intra,
+        "frames": args.frames,
+        "decode_ms": decode,
+        "enhance_ms": enhance,
+        "preprocess_ms": preprocess,
+        "queue_ms": queue,
+        "infer_ms": infer,
+        "postprocess_ms": postprocess,
+        "encode_ms": encode,
+        "total_ms": total,
+    });
+    println!("{line}");
+    Ok(())
 }

@@ -1,8 +1,170 @@
-//! `aquadepth depth`.
+//! `aquadepth depth IN -o OUT`: one image file through the shared depth pipeline
+//! ([`crate::pipeline::Services::depth`]), the encoded map written to OUT.
+//!
+//! The format comes from `--format`, else from OUT's extension (.png → png16, .exr, .npy);
+//! `--format colormap` writes an inferno PNG whatever the extension. `--model` is `prior`
+//! (native), `prior-onnx` (the embedded ONNX prior) or a model folder / manifest file.
+
+use crate::codec::DepthFormat;
+use crate::depth::guided::GuidedParams;
+use crate::engine::{Manifest, PoolConfig};
+use crate::enhance::{EnhanceParams, Method};
+use crate::pipeline::{
+    DepthOptions, DepthResponse, EMBEDDED_PRIOR, OutputSize, PRIOR, Refine, Services,
+};
+use anyhow::{Context, bail};
+use std::path::{Path, PathBuf};
+
+/// Options shared by `depth` and `bench depth`: which model and how to run it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ModelArgs {
+    /// `prior` (native domain projection), `prior-onnx` (the embedded ONNX prior), or a model
+    /// folder / manifest file.
+    #[arg(long, default_value = PRIOR)]
+    pub model: String,
+    /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion.
+    #[arg(long, default_value = "fusion")]
+    pub enhance: Method,
+    /// Refinement of the model's map: guided or none.
+    #[arg(long, default_value = "guided")]
+    pub refine: Refine,
+    /// Guided filter radius.
+    #[arg(long, default_value_t = 4)]
+    pub gf_radius: u32,
+    /// Guided filter regulariser (> 0).
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
+    pub gf_eps: f32,
+    /// Output size: input (the image's) or model (the model's native output size).
+    #[arg(long, default_value = "input")]
+    pub size: OutputSize,
+    /// ONNX Runtime intra-op threads of the model's session (default: all cores here; 1 for
+    /// `bench depth`).
+    #[arg(long)]
+    pub intra_threads: Option<usize>,
+}
+
+impl ModelArgs {
+    /// The pipeline options these flags ask for (the model is resolved separately).
+    pub fn options(&self, model: String) -> DepthOptions {
+        DepthOptions {
+            model: Some(model),
+            enhance: EnhanceParams {
+                method: self.enhance,
+                ..EnhanceParams::default()
+            },
+            refine: self.refine,
+            guided: GuidedParams {
+                radius: self.gf_radius,
+                eps: self.gf_eps,
+            },
+            size: self.size,
+        }
+    }
+
+    /// Services that can run `--model` and the name to ask them for. One session with
+    /// `intra_threads` threads (one frame at a time needs no more), one CPU worker.
+    pub fn services(&self, default_intra: usize) -> anyhow::Result<(Services, String)> {
+        let pool = PoolConfig {
+            workers: Some(1),
+            intra_threads: Some(self.intra_threads.unwrap_or(default_intra).max(1)),
+            queue_capacity: 4,
+            ..PoolConfig::default()
+        };
+        let name = self.model.as_str();
+        if name == PRIOR {
+            return Ok((Services::local(1, &[], pool)?, PRIOR.to_string()));
+        }
+        let (path, model) = if name == EMBEDDED_PRIOR {
+            (PathBuf::from(EMBEDDED_PRIOR), EMBEDDED_PRIOR.to_string())
+        } else {
+            let path = PathBuf::from(name);
+            if !path.exists() {
+                bail!(
+                    "--model {name:?} is neither {PRIOR:?}, {EMBEDDED_PRIOR:?} nor an existing \
+                     model folder or manifest file"
+                );
+            }
+            let manifest = Manifest::load(&path)?;
+            (path, manifest.name)
+        };
+        let services = Services::local(1, &[path], pool)?;
+        // Fail here, with the registry's reason (e.g. ONNX Runtime missing), not per frame.
+        if let Err(reasons) = services.models().ready() {
+            bail!("{}", reasons.join("; "));
+        }
+        Ok((services, model))
+    }
+}
 
 #[derive(Debug, clap::Args)]
-pub struct DepthArgs {}
+pub struct DepthArgs {
+    /// Input image (PNG, JPEG, TIFF or WebP).
+    pub input: PathBuf,
+    /// Output file.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// png16, exr, npy or colormap (default: from OUT's extension).
+    #[arg(long)]
+    pub format: Option<DepthFormat>,
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
 
-pub fn run(_args: DepthArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+/// `--format`, else the format OUT's extension implies.
+pub fn output_format(explicit: Option<DepthFormat>, out: &Path) -> anyhow::Result<DepthFormat> {
+    if let Some(f) = explicit {
+        return Ok(f);
+    }
+    DepthFormat::from_extension(out).with_context(|| {
+        format!(
+            "cannot tell the depth format from '{}': use a .png (png16), .exr or .npy file \
+             name, or --format png16|exr|npy|colormap",
+            out.display()
+        )
+    })
+}
+
+/// Run the pipeline on one frame (a small runtime of our own: the work itself runs on the
+/// services' pools).
+pub fn depth_once(
+    services: &Services,
+    bytes: bytes::Bytes,
+    opts: &DepthOptions,
+    format: DepthFormat,
+) -> anyhow::Result<DepthResponse> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?;
+    Ok(rt.block_on(services.depth(bytes, opts, format))?)
+}
+
+pub fn run(args: DepthArgs) -> anyhow::Result<()> {
+    // Everything that can be checked before reading a byte.
+    let format = output_format(args.format, &args.output)?;
+    let cores = crate::config::available_cores();
+    let (services, model) = args.model.services(cores)?;
+    let opts = args.model.options(model);
+    opts.validate()?;
+
+    let bytes =
+        std::fs::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
+    let out = depth_once(&services, bytes.into(), &opts, format)
+        .with_context(|| format!("estimating depth for {}", args.input.display()))?;
+    std::fs::write(&args.output, &out.bytes)
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    let i = &out.info;
+    eprintln!(
+        "{}: {}×{} {} map from model {} ({}, min {} max {}, png16 scale {}) in {:.1} ms",
+        args.output.display(),
+        i.width,
+        i.height,
+        format.name(),
+        i.model,
+        i.convention.name(),
+        i.min,
+        i.max,
+        i.range_max,
+        out.timings.total().as_secs_f64() * 1e3,
+    );
+    Ok(())
 }
