@@ -165,7 +165,9 @@ fn unsharp_row_body(
     horizontal(&s.pad, &blur.half, &mut s.blurred);
     let centre = &src[y * row_len..(y + 1) * row_len];
     for ((o, &i), &b) in out.iter_mut().zip(centre).zip(&s.blurred) {
-        // round_u8 written so that it vectorises: `max` maps NaN to 0 as well.
+        // round_u8 written so that it vectorises; `max` (not `clamp`) maps NaN to 0, which
+        // keeps the unchecked conversion below sound for any input.
+        #[allow(clippy::manual_clamp)]
         let x = (2.0 * f32::from(i) - b).max(0.0).min(255.0) + 0.5;
         // SAFETY: x is finite and in [0.5, 255.5], so it fits an i32.
         *o = unsafe { x.to_int_unchecked::<i32>() } as u8;
