@@ -159,4 +159,10 @@ fn bench_enhance_prints_one_json_line_with_the_fields() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["method"], "ghe");
     assert_eq!(v["threads"], 1);
+    if Path::new("/proc/thread-self/schedstat").exists() {
+        assert!(
+            v["enhance_cpu_ms"].as_f64().is_some_and(|c| c >= 0.0),
+            "{v}"
+        );
+    }
 }

@@ -148,15 +148,17 @@ def cmd_bench(args):
     cv2.setNumThreads(args.threads)
     rgb = read_rgb(args.image)
     enhance(rgb, args.method)  # warm-up
-    times = []
+    times, cpu = [], []
     for _ in range(args.frames):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         enhance(rgb, args.method)
         times.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.thread_time() - c) * 1e3)
     h, w = rgb.shape[:2]
     print(json.dumps({"impl": "numpy+opencv", "width": w, "height": h, "frames": args.frames,
                       "threads": args.threads, "method": args.method,
                       "enhance_ms": statistics.median(times),
+                      "enhance_cpu_ms": statistics.median(cpu) if args.threads == 1 else None,
                       "numpy": np.__version__, "opencv": cv2.__version__}))
 
 

@@ -43,6 +43,9 @@ pub struct BenchEnhanceReport {
     pub enhance_ms: f64,
     pub encode_ms: f64,
     pub total_ms: f64,
+    /// Median CPU time of the enhancement on the calling thread (Linux, `--threads 1` only):
+    /// on a shared, oversubscribed machine it shows the cost without the waiting.
+    pub enhance_cpu_ms: Option<f64>,
     /// Megapixels per second of the enhancement alone (width·height / enhance_ms).
     pub mpix_per_s: f64,
 }
@@ -55,6 +58,12 @@ fn median(v: &mut [f64]) -> f64 {
     } else {
         (v[n / 2 - 1] + v[n / 2]) / 2.0
     }
+}
+
+/// CPU time this thread has run, from `/proc/thread-self/schedstat` (nanoseconds; Linux).
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
 }
 
 fn ms(t: Instant) -> f64 {
@@ -80,28 +89,36 @@ pub fn run(args: BenchEnhanceArgs) -> anyhow::Result<()> {
     let limits = DecodeLimits::default();
 
     let (mut dec, mut enh, mut enc, mut tot) = (vec![], vec![], vec![], vec![]);
+    let mut cpu = vec![];
     let (mut width, mut height) = (0, 0);
     for i in 0..=args.frames {
         let t0 = Instant::now();
         let img = decode_rgb8(&bytes, &limits)
             .with_context(|| format!("decoding {}", args.image.display()))?;
         let d = ms(t0);
+        let c1 = thread_cpu_ns();
         let t1 = Instant::now();
         let out = match &pool {
             Some(p) => enhance_with_pool(&img, &params, p)?,
             None => enhance(&img, &params)?,
         };
         let e = ms(t1);
+        let c = thread_cpu_ns()
+            .zip(c1)
+            .map(|(b, a)| b.saturating_sub(a) as f64 / 1e6);
         let t2 = Instant::now();
         let encoded = encode_image(&out, format)?;
-        let c = ms(t2);
+        let en = ms(t2);
         std::hint::black_box(encoded);
         (width, height) = img.dimensions();
         if i > 0 {
             dec.push(d);
             enh.push(e);
-            enc.push(c);
-            tot.push(d + e + c);
+            enc.push(en);
+            tot.push(d + e + en);
+            if let (Some(c), None) = (c, &pool) {
+                cpu.push(c);
+            }
         }
     }
     let enhance_ms = median(&mut enh);
@@ -116,6 +133,7 @@ pub fn run(args: BenchEnhanceArgs) -> anyhow::Result<()> {
         enhance_ms,
         encode_ms: median(&mut enc),
         total_ms: median(&mut tot),
+        enhance_cpu_ms: (!cpu.is_empty()).then(|| median(&mut cpu)),
         mpix_per_s: f64::from(width) * f64::from(height) / 1e6 / (enhance_ms / 1e3),
     };
     println!("{}", serde_json::to_string(&report)?);

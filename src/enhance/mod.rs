@@ -10,6 +10,18 @@
 //! equalisation table of step 3a and the fusion of step 4. [`enhance_with_pool`] splits every
 //! pass by rows over a rayon pool; histograms are integer counts and every output row is
 //! computed by the same code, so its result is bit-identical to [`enhance`].
+//!
+//! Decisions where SPEC §1 is silent:
+//! - Rounding to 8 bits is half up everywhere (`floor(x + 0.5)`; the equalisation LUT and the
+//!   `V'/V` scaling use exact integer arithmetic). numpy's `round` is half-to-even; the two
+//!   differ by one level on exact halves only.
+//! - Step 2: after `q1` is clamped to 0.5, `q2 = 1 − q1`, so the levels never cross. A channel
+//!   whose mean is 0 gets ratio +∞ (so `q1 = 0.5`); an all-black frame gets ratio 1. When
+//!   `s2 ≤ s1` (the channel is constant between its levels) there is nothing to stretch and
+//!   the step-1 value is only rounded, so a constant or gray frame is not blown to 0 or 255.
+//! - Step 3a: bins below the first non-empty one hold no pixel and map to 0.
+//! - σ is limited to [0, [`MAX_SIGMA`]] (radius ≤ 256 px) so one request cannot buy unbounded
+//!   CPU time; a frame with no pixels is returned unchanged.
 
 use image::RgbImage;
 use rayon::prelude::*;
