@@ -38,7 +38,7 @@ pub(crate) struct Job<P> {
 }
 
 /// Counters of one queue since it was created.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 pub struct QueueStats {
     /// Jobs accepted into the queue.
     pub submitted: u64,
@@ -211,6 +211,8 @@ impl<P: Reply> Queue<P> {
             let mut batch = Vec::with_capacity(max.max(1));
             while batch.is_empty() {
                 let job = self.rx.recv().ok()?;
+                // Reported on every take: a job screened out here never reaches the end.
+                self.report_depth();
                 batch.extend(self.screen(job));
             }
             if max > 1 {
