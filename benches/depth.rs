@@ -7,7 +7,7 @@
 //! the second is the figure that reflects the code; on a quiet one the two agree.
 
 use aquadepth::depth::guided::{GuidedParams, guided_filter};
-use aquadepth::depth::prior::prior;
+use aquadepth::depth::prior::{prior, prior_and_luma};
 use aquadepth::depth::resize::{downsample2x2_mean, resize_map};
 use aquadepth::depth::rmi::{luma_map, prepare_input};
 use aquadepth::depth::{DepthMap, InputSpace};
@@ -79,11 +79,11 @@ fn frame(w: u32, h: u32) -> RgbImage {
 fn cases<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     let img = frame(640, 480);
     let mut g = c.benchmark_group(format!("{prefix}/depth_640x480"));
+    // What the native `prior` backend does per frame with `refine=guided` (the target).
     g.bench_function("prior+guided", |b| {
         b.iter(|| {
-            let img = black_box(&img);
-            let raw = prior(img);
-            guided_filter(&luma_map(img), &raw, GuidedParams::default()).unwrap()
+            let (raw, guide) = prior_and_luma(black_box(&img));
+            guided_filter(&guide, &raw, GuidedParams::default()).unwrap()
         })
     });
     g.bench_function("prior", |b| b.iter(|| prior(black_box(&img))));

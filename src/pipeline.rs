@@ -33,7 +33,7 @@
 use crate::codec::{self, DecodeLimits, DepthFormat, ImageFormat};
 use crate::depth::guided::{GuidedParams, guided_filter};
 use crate::depth::resize::resize_map;
-use crate::depth::rmi::{luma_map, prepare_input};
+use crate::depth::rmi::prepare_input;
 use crate::depth::{Convention, DepthMap, prior};
 use crate::engine::{PoolConfig, Registry, RegistryOptions, SessionPool};
 use crate::enhance::{EnhanceParams, Method};
@@ -685,15 +685,20 @@ fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Prediction> {
     timings.enhance = t.elapsed();
 
     let t = Instant::now();
-    let raw = prior::prior(seen);
-    timings.infer = t.elapsed();
-
-    let t = Instant::now();
-    let map = match opts.refine {
-        Refine::Guided => guided_filter(&luma_map(seen), &raw, opts.guided)?,
-        Refine::None => raw,
+    let (map, infer) = match opts.refine {
+        Refine::Guided => {
+            // One pass gives the prior and its guide; the pass counts as the model.
+            let (raw, guide) = prior::prior_and_luma(seen);
+            let infer = t.elapsed();
+            (guided_filter(&guide, &raw, opts.guided)?, infer)
+        }
+        Refine::None => {
+            let raw = prior::prior(seen);
+            (raw, t.elapsed())
+        }
     };
-    timings.postprocess = t.elapsed();
+    timings.infer = infer;
+    timings.postprocess = t.elapsed() - infer;
 
     let size = (img.width(), img.height());
     let info = describe(

@@ -387,3 +387,11 @@ fn luma_map_is_the_i_channel() {
     let expect = (0.299 * 100.0 + 0.587 * 150.0 + 0.114 * 200.0) / 255.0;
     assert!(l.data.iter().all(|&v| close(v, expect, 1e-6)));
 }
+
+#[test]
+fn prior_and_luma_in_one_pass_equal_the_separate_functions() {
+    let img = random_image(31, 17, 12);
+    let (d, l) = prior::prior_and_luma(&img);
+    assert_eq!(d, prior::prior(&img));
+    assert_eq!(l, luma_map(&img));
+}

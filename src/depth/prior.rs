@@ -5,7 +5,7 @@
 //! the prior is 1.0, like UDepth's [0.001, 1]. Convention: inverse-relative (larger = nearer).
 
 use super::resize::downsample2x2_mean;
-use super::rmi::{ModelInput, prepare_input, unit};
+use super::rmi::{ModelInput, luma, prepare_input, unit};
 use super::{DepthError, DepthMap, InputSpace};
 use image::RgbImage;
 
@@ -33,6 +33,23 @@ pub fn prior(img: &RgbImage) -> DepthMap {
         .map(|px| prior_value(unit(px[0]), unit(px[1].max(px[2]))))
         .collect();
     DepthMap::new(img.width(), img.height(), data)
+}
+
+/// The prior and the `I` channel (the guide of its refinement) in one pass over the image:
+/// equal to `(prior(img), rmi::luma_map(img))`.
+pub fn prior_and_luma(img: &RgbImage) -> (DepthMap, DepthMap) {
+    let n = img.width() as usize * img.height() as usize;
+    let mut d = Vec::with_capacity(n);
+    let mut l = Vec::with_capacity(n);
+    for px in img.as_raw().chunks_exact(3) {
+        let (r, g, b) = (unit(px[0]), unit(px[1]), unit(px[2]));
+        d.push(prior_value(r, g.max(b)));
+        l.push(luma(r, g, b));
+    }
+    (
+        DepthMap::new(img.width(), img.height(), d),
+        DepthMap::new(img.width(), img.height(), l),
+    )
 }
 
 /// The prior of a prepared RMI model input, at that input's size.
