@@ -117,8 +117,9 @@ fn guided_avx2(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
 #[inline(always)]
 fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
     // Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.
-    let mut a = vec![0.0f32; w * h];
-    let mut b = vec![0.0f32; w * h];
+    // Rows are emitted in order, so the outputs grow by `extend` (no zeroing pass).
+    let mut a: Vec<f32> = Vec::with_capacity(w * h);
+    let mut b: Vec<f32> = Vec::with_capacity(w * h);
     box_means::<4>(
         w,
         h,
@@ -132,23 +133,25 @@ fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
             }
         },
         |y, means| {
-            let ar = &mut a[y * w..(y + 1) * w];
-            let br = &mut b[y * w..(y + 1) * w];
-            for ((m, ao), bo) in means.iter().zip(ar).zip(br) {
-                let [mi, mp, mip, mii] = *m;
-                // The cancelling differences in f64; the division in f32 (its relative error
-                // is far below the filter's own tolerance, and it vectorises).
+            // The cancelling differences in f64; the division in f32 (its relative error is
+            // far below the filter's own tolerance, and it vectorises).
+            a.extend(means.iter().map(|&[mi, mp, mip, mii]| {
                 let cov = (mip - mi * mp) as f32;
                 let var = (mii - mi * mi + eps) as f32;
-                let av = cov / var;
-                *ao = av;
-                *bo = (mp - av as f64 * mi) as f32;
-            }
+                cov / var
+            }));
+            let ar = &a[y * w..(y + 1) * w];
+            b.extend(
+                means
+                    .iter()
+                    .zip(ar)
+                    .map(|(&[mi, mp, _, _], &av)| (mp - av as f64 * mi) as f32),
+            );
         },
     );
 
     // Pass 2: q = mean(a)·I + mean(b).
-    let mut q = vec![0.0f32; w * h];
+    let mut q: Vec<f32> = Vec::with_capacity(w * h);
     box_means::<2>(
         w,
         h,
@@ -162,10 +165,12 @@ fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
         },
         |y, means| {
             let gi = &guide[y * w..(y + 1) * w];
-            let qr = &mut q[y * w..(y + 1) * w];
-            for ((o, m), &i) in qr.iter_mut().zip(means).zip(gi) {
-                *o = (m[0] * i as f64 + m[1]) as f32;
-            }
+            q.extend(
+                means
+                    .iter()
+                    .zip(gi)
+                    .map(|(m, &i)| (m[0] * i as f64 + m[1]) as f32),
+            );
         },
     );
     q

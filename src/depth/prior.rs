@@ -36,20 +36,46 @@ pub fn prior(img: &RgbImage) -> DepthMap {
 }
 
 /// The prior and the `I` channel (the guide of its refinement) in one pass over the image:
-/// equal to `(prior(img), rmi::luma_map(img))`.
+/// equal to `(prior(img), rmi::luma_map(img))`, bit for bit.
 pub fn prior_and_luma(img: &RgbImage) -> (DepthMap, DepthMap) {
     let n = img.width() as usize * img.height() as usize;
-    let mut d = Vec::with_capacity(n);
-    let mut l = Vec::with_capacity(n);
-    for px in img.as_raw().chunks_exact(3) {
-        let (r, g, b) = (unit(px[0]), unit(px[1]), unit(px[2]));
-        d.push(prior_value(r, g.max(b)));
-        l.push(luma(r, g, b));
+    let mut d = vec![0.0f32; n];
+    let mut l = vec![0.0f32; n];
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { prior_and_luma_avx2(img.as_raw(), &mut d, &mut l) };
+        return (
+            DepthMap::new(img.width(), img.height(), d),
+            DepthMap::new(img.width(), img.height(), l),
+        );
     }
+    prior_and_luma_impl(img.as_raw(), &mut d, &mut l);
     (
         DepthMap::new(img.width(), img.height(), d),
         DepthMap::new(img.width(), img.height(), l),
     )
+}
+
+/// The same loop compiled for AVX2 (8 pixels per step once the compiler has de-interleaved
+/// the RGB triples).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn prior_and_luma_avx2(rgb: &[u8], d: &mut [f32], l: &mut [f32]) {
+    prior_and_luma_impl(rgb, d, l)
+}
+
+#[inline(always)]
+fn prior_and_luma_impl(rgb: &[u8], d: &mut [f32], l: &mut [f32]) {
+    // `v as f32 / 255.0` is exactly `rmi::unit(v)` (the table is built by the same division)
+    // and, unlike a table lookup, vectorises.
+    for ((px, d), l) in rgb.chunks_exact(3).zip(d.iter_mut()).zip(l.iter_mut()) {
+        let r = px[0] as f32 / 255.0;
+        let g = px[1] as f32 / 255.0;
+        let b = px[2] as f32 / 255.0;
+        *d = prior_value(r, g.max(b));
+        *l = luma(r, g, b);
+    }
 }
 
 /// The prior of a prepared RMI model input, at that input's size.
