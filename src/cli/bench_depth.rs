@@ -7,7 +7,7 @@
 //! model and settings. Each stage's median is taken on its own, so the medians need not add up
 //! to `total_ms`.
 
-use super::depth::{ModelArgs, depth_once};
+use super::depth::{ModelArgs, depth_once, runtime};
 use crate::codec::DepthFormat;
 use anyhow::{Context, bail};
 use std::path::PathBuf;
@@ -58,14 +58,15 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.image.display()))?
         .into();
 
+    let rt = runtime()?;
     for _ in 0..args.warmup {
-        depth_once(&services, bytes.clone(), &opts, args.format)?;
+        depth_once(&rt, &services, bytes.clone(), &opts, args.format)?;
     }
     let mut stages: [Vec<Duration>; 8] = Default::default();
     let mut info = None;
     for _ in 0..args.frames {
         let t = Instant::now();
-        let out = depth_once(&services, bytes.clone(), &opts, args.format)?;
+        let out = depth_once(&rt, &services, bytes.clone(), &opts, args.format)?;
         let total = t.elapsed();
         let tm = out.timings;
         for (v, d) in stages.iter_mut().zip([

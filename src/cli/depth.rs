@@ -124,17 +124,22 @@ pub fn output_format(explicit: Option<DepthFormat>, out: &Path) -> anyhow::Resul
     })
 }
 
-/// Run the pipeline on one frame (a small runtime of our own: the work itself runs on the
-/// services' pools).
+/// A small runtime to drive the pipeline's futures: the work itself runs on the services'
+/// pools, so one thread that only waits is enough.
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?)
+}
+
+/// Run the pipeline on one frame.
 pub fn depth_once(
+    rt: &tokio::runtime::Runtime,
     services: &Services,
     bytes: bytes::Bytes,
     opts: &DepthOptions,
     format: DepthFormat,
 ) -> anyhow::Result<DepthResponse> {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_time()
-        .build()?;
     Ok(rt.block_on(services.depth(bytes, opts, format))?)
 }
 
@@ -148,7 +153,7 @@ pub fn run(args: DepthArgs) -> anyhow::Result<()> {
 
     let bytes =
         std::fs::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
-    let out = depth_once(&services, bytes.into(), &opts, format)
+    let out = depth_once(&runtime()?, &services, bytes.into(), &opts, format)
         .with_context(|| format!("estimating depth for {}", args.input.display()))?;
     std::fs::write(&args.output, &out.bytes)
         .with_context(|| format!("writing {}", args.output.display()))?;
