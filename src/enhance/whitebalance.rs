@@ -65,19 +65,25 @@ fn bucket(v: f32) -> usize {
 pub struct OrderStatistics<'a> {
     values: &'a [f32],
     counts: &'a [u64],
+    /// Bucket of each entry, computed once.
+    ids: Vec<u16>,
     /// `cum[b]`: number of elements in buckets before `b`.
     cum: Vec<u64>,
     total: u64,
+    sum: f64,
 }
 
 impl<'a> OrderStatistics<'a> {
     pub fn new(values: &'a [f32], counts: &'a [u64]) -> Self {
         let mut cum = vec![0u64; BUCKETS + 1];
-        for (&v, &c) in values.iter().zip(counts) {
-            // Most (channel, green) pairs never occur in a frame: skip their bucket scatter.
-            if c > 0 {
-                cum[bucket(v) + 1] += c;
-            }
+        let mut ids = vec![0u16; values.len()];
+        let mut sum = 0.0f64;
+        for ((&v, &c), id) in values.iter().zip(counts).zip(ids.iter_mut()) {
+            let b = bucket(v);
+            *id = b as u16;
+            cum[b + 1] += c;
+            // i64 → f64 is one instruction (u64 → f64 is not); counts are far below 2^63.
+            sum += f64::from(v) * c as i64 as f64;
         }
         for b in 0..BUCKETS {
             cum[b + 1] += cum[b];
@@ -86,8 +92,10 @@ impl<'a> OrderStatistics<'a> {
         OrderStatistics {
             values,
             counts,
+            ids,
             cum,
             total,
+            sum,
         }
     }
 
@@ -100,65 +108,76 @@ impl<'a> OrderStatistics<'a> {
         self.total == 0
     }
 
+    /// Mean of the elements (0 when empty).
+    pub fn mean(&self) -> f64 {
+        if self.total == 0 {
+            0.0
+        } else {
+            self.sum / self.total as f64
+        }
+    }
+
     /// The k-th smallest element (0-based); `k < len()`.
     pub fn kth(&self, k: u64) -> f32 {
-        self.kth_many([k])[0]
+        self.kth_many(&[k])[0]
     }
 
     /// Several order statistics with one scan of the entries: each wanted rank's bucket is
     /// found from the cumulative counts, and only those buckets' entries are sorted.
-    pub fn kth_many<const N: usize>(&self, ks: [u64; N]) -> [f32; N] {
-        let buckets = ks.map(|k| {
-            assert!(k < self.total, "rank {k} of {} elements", self.total);
-            self.cum.partition_point(|&c| c <= k) - 1
-        });
-        let mut items: Vec<(usize, f32, u64)> = Vec::new();
-        for (&v, &c) in self.values.iter().zip(self.counts) {
-            if c > 0 {
-                let b = bucket(v);
-                if buckets.contains(&b) {
-                    items.push((b, v, c));
-                }
+    pub fn kth_many(&self, ks: &[u64]) -> Vec<f32> {
+        let buckets: Vec<usize> = ks
+            .iter()
+            .map(|&k| {
+                assert!(k < self.total, "rank {k} of {} elements", self.total);
+                self.cum.partition_point(|&c| c <= k) - 1
+            })
+            .collect();
+        let mut wanted = vec![false; BUCKETS];
+        for &b in &buckets {
+            wanted[b] = true;
+        }
+        let mut items: Vec<(u16, f32, u64)> = Vec::new();
+        for (i, &id) in self.ids.iter().enumerate() {
+            // The rare bucket match first: that test is well predicted, the count test is not.
+            if wanted[id as usize] && self.counts[i] > 0 {
+                items.push((id, self.values[i], self.counts[i]));
             }
         }
         items.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-        std::array::from_fn(|i| {
-            let (b, k) = (buckets[i], ks[i]);
-            let mut rank = k - self.cum[b];
-            for &(_, v, c) in items.iter().filter(|it| it.0 == b) {
-                if rank < c {
-                    return v;
+        buckets
+            .iter()
+            .zip(ks)
+            .map(|(&b, &k)| {
+                let mut rank = k - self.cum[b];
+                for &(_, v, c) in items.iter().filter(|it| it.0 as usize == b) {
+                    if rank < c {
+                        return v;
+                    }
+                    rank -= c;
                 }
-                rank -= c;
-            }
-            unreachable!("bucket counts and entries disagree")
-        })
+                unreachable!("bucket counts and entries disagree")
+            })
+            .collect()
     }
 
     /// The q-quantile with numpy's default linear interpolation. `len()` must be > 0.
     pub fn quantile(&self, q: f64) -> f32 {
-        self.quantiles([q])[0]
+        self.quantiles(&[q])[0]
     }
 
     /// Several quantiles at once (one scan of the entries).
-    pub fn quantiles<const N: usize>(&self, qs: [f64; N]) -> [f32; N] {
+    pub fn quantiles(&self, qs: &[f64]) -> Vec<f32> {
         let n = self.total;
-        let pos = qs.map(|q| q * (n - 1) as f64);
-        let lo = pos.map(|p| (p.floor() as u64).min(n - 1));
-        let mut ks = [0u64; 8];
-        for i in 0..N.min(4) {
-            ks[2 * i] = lo[i];
-            ks[2 * i + 1] = (lo[i] + 1).min(n - 1);
-        }
-        assert!(N <= 4, "at most 4 quantiles at once");
-        let v = self.kth_many(ks);
-        std::array::from_fn(|i| {
-            lerp(
-                f64::from(v[2 * i]),
-                f64::from(v[2 * i + 1]),
-                pos[i] - lo[i] as f64,
-            ) as f32
-        })
+        let pos: Vec<f64> = qs.iter().map(|q| q * (n - 1) as f64).collect();
+        let lo: Vec<u64> = pos.iter().map(|p| (p.floor() as u64).min(n - 1)).collect();
+        let ks: Vec<u64> = lo.iter().flat_map(|&l| [l, (l + 1).min(n - 1)]).collect();
+        let v = self.kth_many(&ks);
+        (0..qs.len())
+            .map(|i| {
+                let t = pos[i] - lo[i] as f64;
+                lerp(f64::from(v[2 * i]), f64::from(v[2 * i + 1]), t) as f32
+            })
+            .collect()
     }
 }
 
@@ -206,38 +225,23 @@ impl WhiteBalance {
         let green = &step1.green255;
         let green_counts = hist.marginal(1);
 
-        let mean = |values: &[f32], counts: &[u64]| {
-            let s: f64 = values
-                .iter()
-                .zip(counts)
-                .map(|(&v, &c)| f64::from(v) * c as f64)
-                .sum();
-            s / hist.pixels.max(1) as f64
-        };
-        let avg = [
-            mean(red, &hist.rg),
-            mean(green, &green_counts),
-            mean(blue, &hist.bg),
+        let os = [
+            OrderStatistics::new(red, &hist.rg),
+            OrderStatistics::new(green, &green_counts),
+            OrderStatistics::new(blue, &hist.bg),
         ];
+        let avg = [os[0].mean(), os[1].mean(), os[2].mean()];
         let ratios = gray_world_ratios(avg);
         let alpha = f64::from(alpha);
         let levels = ratios.map(|r| quantile_levels(alpha, r));
-
-        let channel = |values: &[f32], counts: &[u64], (q1, q2): (f64, f64)| {
-            let os = OrderStatistics::new(values, counts);
-            if os.is_empty() {
+        let channel = |c: usize| {
+            if os[c].is_empty() {
                 return Stretch { s1: 0.0, s2: 255.0 };
             }
-            Stretch {
-                s1: os.quantile(q1),
-                s2: os.quantile(q2),
-            }
+            let s = os[c].quantiles(&[levels[c].0, levels[c].1]);
+            Stretch { s1: s[0], s2: s[1] }
         };
-        let stretch = [
-            channel(red, &hist.rg, levels[0]),
-            channel(green, &green_counts, levels[1]),
-            channel(blue, &hist.bg, levels[2]),
-        ];
+        let stretch = [channel(0), channel(1), channel(2)];
         WhiteBalance {
             avg,
             ratios,
