@@ -43,7 +43,7 @@ pub struct BenchEnhanceReport {
     pub enhance_ms: f64,
     pub encode_ms: f64,
     pub total_ms: f64,
-    /// Median CPU time of the enhancement on the calling thread (Linux, `--threads 1` only):
+    /// Median CPU time of the enhancement on the calling thread (64-bit Linux, `--threads 1`):
     /// on a shared, oversubscribed machine it shows the cost without the waiting.
     pub enhance_cpu_ms: Option<f64>,
     /// Megapixels per second of the enhancement alone (width·height / enhance_ms).
@@ -60,10 +60,31 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// CPU time this thread has run, from `/proc/thread-self/schedstat` (nanoseconds; Linux).
+/// CPU time this thread has run, in nanoseconds (`CLOCK_THREAD_CPUTIME_ID`; 64-bit Linux).
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
 fn thread_cpu_ns() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    s.split_whitespace().next()?.parse().ok()
+    #[repr(C)]
+    struct Timespec {
+        tv_sec: i64,
+        tv_nsec: i64,
+    }
+    unsafe extern "C" {
+        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+    }
+    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+    let mut ts = Timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec (two 64-bit fields on 64-bit Linux) to a
+    // valid, exclusively borrowed location.
+    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    (rc == 0).then(|| ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
+}
+
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+fn thread_cpu_ns() -> Option<u64> {
+    None
 }
 
 fn ms(t: Instant) -> f64 {
