@@ -93,7 +93,7 @@ fn quantiles_interpolate_like_numpy() {
     assert!((quantile_sorted(&[0.0, 10.0], 0.3) - 3.0).abs() < 1e-6);
     // The weighted order statistics agree with sorting the expanded multiset.
     let values = [5.5f32, 0.25, 200.0, 5.5001, 17.0];
-    let counts = [3u64, 1, 2, 4, 0];
+    let counts = [3u32, 1, 2, 4, 0];
     let os = OrderStatistics::new(&values, &counts);
     let mut flat: Vec<f32> = values
         .iter()

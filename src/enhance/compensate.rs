@@ -12,17 +12,23 @@ use image::RgbImage;
 pub const PAIRS: usize = 256 * 256;
 
 /// Joint histograms of the (R, G) and (B, G) pairs of an image.
+///
+/// Counts are `u32` (half the cache footprint and allocation of `u64`), so one histogram
+/// covers at most [`MAX_PIXELS`] pixels; [`super::enhance`] refuses larger frames.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PairHistograms {
     /// `rg[(r << 8) | g]`: number of pixels with red `r` and green `g`.
-    pub rg: Vec<u64>,
+    pub rg: Vec<u32>,
     /// `bg[(b << 8) | g]`: number of pixels with blue `b` and green `g`.
-    pub bg: Vec<u64>,
+    pub bg: Vec<u32>,
     /// Number of pixels counted.
     pub pixels: u64,
 }
 
-/// Most pixels one band may count in its `u32` scratch histograms before widening.
+/// Most pixels a frame may have for the pipeline's `u32` counters.
+pub const MAX_PIXELS: u64 = u32::MAX as u64;
+
+/// Most pixels one band of the V histogram counts in `u32` before widening.
 pub(crate) const MAX_BAND_PIXELS: usize = 1 << 30;
 
 impl PairHistograms {
@@ -34,24 +40,18 @@ impl PairHistograms {
         }
     }
 
-    /// Count interleaved RGB samples (`px.len()` a multiple of 3).
+    /// Count interleaved RGB samples (`px.len()` a multiple of 3, at most [`MAX_PIXELS`]
+    /// pixels).
     pub fn from_pixels(px: &[u8]) -> Self {
+        assert!(
+            (px.len() / 3) as u64 <= MAX_PIXELS,
+            "too many pixels for u32 counts"
+        );
         let mut out = PairHistograms::empty();
-        // u32 scratch halves the histogram's cache footprint; bands keep it from overflowing.
-        let mut rg = vec![0u32; PAIRS];
-        let mut bg = vec![0u32; PAIRS];
-        for band in px.chunks(3 * MAX_BAND_PIXELS) {
-            for p in band.chunks_exact(3) {
-                let g = p[1] as usize;
-                rg[((p[0] as usize) << 8) | g] += 1;
-                bg[((p[2] as usize) << 8) | g] += 1;
-            }
-            for (o, c) in out.rg.iter_mut().zip(rg.iter_mut()) {
-                *o += u64::from(std::mem::take(c));
-            }
-            for (o, c) in out.bg.iter_mut().zip(bg.iter_mut()) {
-                *o += u64::from(std::mem::take(c));
-            }
+        for p in px.chunks_exact(3) {
+            let g = p[1] as usize;
+            out.rg[((p[0] as usize) << 8) | g] += 1;
+            out.bg[((p[2] as usize) << 8) | g] += 1;
         }
         out.pixels = (px.len() / 3) as u64;
         out
@@ -75,13 +75,13 @@ impl PairHistograms {
             0 | 2 => {
                 let src = if channel == 0 { &self.rg } else { &self.bg };
                 for (c, row) in src.chunks_exact(256).enumerate() {
-                    h[c] = row.iter().sum();
+                    h[c] = row.iter().map(|&n| u64::from(n)).sum();
                 }
             }
             _ => {
                 for row in self.rg.chunks_exact(256) {
                     for (g, n) in row.iter().enumerate() {
-                        h[g] += n;
+                        h[g] += u64::from(*n);
                     }
                 }
             }

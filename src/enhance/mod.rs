@@ -127,11 +127,16 @@ pub enum EnhanceError {
     InvalidSigma(f32),
     #[error("alpha must lie in (0, 0.5), got {0}")]
     InvalidAlpha(f32),
+    #[error("image too large to enhance: {0} pixels (at most 4294967295)")]
+    TooLarge(u64),
 }
 
 impl EnhanceError {
     pub fn kind(&self) -> crate::ErrorKind {
-        crate::ErrorKind::BadParameter
+        match self {
+            EnhanceError::TooLarge(_) => crate::ErrorKind::Unprocessable,
+            _ => crate::ErrorKind::BadParameter,
+        }
     }
 }
 
@@ -235,6 +240,10 @@ fn run(img: &RgbImage, params: &EnhanceParams, exec: Exec<'_>) -> Result<RgbImag
     let (w, h) = (img.width() as usize, img.height() as usize);
     if params.method == Method::None || w == 0 || h == 0 {
         return Ok(img.clone());
+    }
+    let pixels = w as u64 * h as u64;
+    if pixels > compensate::MAX_PIXELS {
+        return Err(EnhanceError::TooLarge(pixels));
     }
     let src = img.as_raw().as_slice();
     let row_len = 3 * w;

@@ -64,7 +64,7 @@ fn bucket(v: f32) -> usize {
 /// Exact order statistics of a multiset given as (value, count) entries, values in [0, 255].
 pub struct OrderStatistics<'a> {
     values: &'a [f32],
-    counts: &'a [u64],
+    counts: &'a [u32],
     /// Bucket of each entry, computed once.
     ids: Vec<u16>,
     /// `cum[b]`: number of elements in buckets before `b`.
@@ -74,16 +74,15 @@ pub struct OrderStatistics<'a> {
 }
 
 impl<'a> OrderStatistics<'a> {
-    pub fn new(values: &'a [f32], counts: &'a [u64]) -> Self {
+    pub fn new(values: &'a [f32], counts: &'a [u32]) -> Self {
         let mut cum = vec![0u64; BUCKETS + 1];
         let mut ids = vec![0u16; values.len()];
         let mut sum = 0.0f64;
         for ((&v, &c), id) in values.iter().zip(counts).zip(ids.iter_mut()) {
             let b = bucket(v);
             *id = b as u16;
-            cum[b + 1] += c;
-            // i64 → f64 is one instruction (u64 → f64 is not); counts are far below 2^63.
-            sum += f64::from(v) * c as i64 as f64;
+            cum[b + 1] += u64::from(c);
+            sum += f64::from(v) * f64::from(c);
         }
         for b in 0..BUCKETS {
             cum[b + 1] += cum[b];
@@ -136,7 +135,7 @@ impl<'a> OrderStatistics<'a> {
         for &b in &buckets {
             wanted[b] = true;
         }
-        let mut items: Vec<(u16, f32, u64)> = Vec::new();
+        let mut items: Vec<(u16, f32, u32)> = Vec::new();
         for (i, &id) in self.ids.iter().enumerate() {
             // The rare bucket match first: that test is well predicted, the count test is not.
             if wanted[id as usize] && self.counts[i] > 0 {
@@ -150,10 +149,10 @@ impl<'a> OrderStatistics<'a> {
             .map(|(&b, &k)| {
                 let mut rank = k - self.cum[b];
                 for &(_, v, c) in items.iter().filter(|it| it.0 as usize == b) {
-                    if rank < c {
+                    if rank < u64::from(c) {
                         return v;
                     }
-                    rank -= c;
+                    rank -= u64::from(c);
                 }
                 unreachable!("bucket counts and entries disagree")
             })
@@ -223,7 +222,8 @@ impl WhiteBalance {
         let red = &step1.red255;
         let blue = &step1.blue255;
         let green = &step1.green255;
-        let green_counts = hist.marginal(1);
+        // The green marginal sums at most `pixels` ≤ u32::MAX counts.
+        let green_counts = hist.marginal(1).map(|c| c as u32);
 
         let os = [
             OrderStatistics::new(red, &hist.rg),
@@ -278,8 +278,16 @@ impl PairLuts {
     pub fn whitebalance(step1: &Step1Tables, wb: &WhiteBalance) -> Self {
         let map = |t: &[f32], s: Stretch| {
             let mut out = vec![0u8; PAIRS];
-            for (o, &v) in out.iter_mut().zip(t) {
-                *o = s.apply(v);
+            // Stretch::apply with its branch hoisted out of the loop, so the loop vectorises.
+            if s.s2 > s.s1 {
+                let (s1, s2) = (s.s1, s.s2);
+                for (o, &v) in out.iter_mut().zip(t) {
+                    *o = round_u8((v.clamp(s1, s2) - s1) / (s2 - s1) * 255.0);
+                }
+            } else {
+                for (o, &v) in out.iter_mut().zip(t) {
+                    *o = round_u8(v);
+                }
             }
             out
         };
