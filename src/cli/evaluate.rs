@@ -1,8 +1,306 @@
-//! `aquadepth evaluate`.
+//! `aquadepth evaluate`: score one prediction file against ground truth (JSON out), or a whole
+//! dataset folder through the shared depth pipeline, one row per enhancement method (Table I,
+//! Markdown or JSON).
+//!
+//! All the mathematics is `crate::eval`; this file only reads files, runs the pipeline and
+//! prints.
+
+use crate::codec::{self, DecodeLimits};
+use crate::depth::Convention;
+use crate::enhance::{EnhanceParams, Method};
+use crate::eval::dataset::{self, DEFAULT_METHODS, Pair, Prediction, Sample};
+use crate::eval::{Align, EvalOptions, Evaluation, evaluate, parse_convention, table};
+use crate::pipeline::{DepthOptions, Refine, Services};
+use anyhow::{Context, bail};
+use image::RgbImage;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Output format of the dataset mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TableFormat {
+    Markdown,
+    Json,
+}
 
 #[derive(Debug, clap::Args)]
-pub struct EvaluateArgs {}
+#[command(
+    after_help = "One pair:  aquadepth evaluate --pred P --gt G [--mask M] [--pred-convention ...]\n\
+                  Dataset:   aquadepth evaluate --images DIR --gt DIR [--model prior] [--compare none,ghe,...]"
+)]
+pub struct EvaluateArgs {
+    /// Predicted depth file (one-pair mode): 16-bit PNG (× --pred-scale), 8-bit PNG, float32
+    /// TIFF, OpenEXR or .npy.
+    #[arg(long, conflicts_with_all = ["images", "model", "compare", "format"])]
+    pub pred: Option<PathBuf>,
 
-pub fn run(_args: EvaluateArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not implemented yet")
+    /// Ground truth: a depth file with --pred, a folder with --images.
+    #[arg(long)]
+    pub gt: PathBuf,
+
+    /// Folder of camera images (dataset mode); paired with --gt files by name stem.
+    #[arg(long, conflicts_with_all = ["pred", "mask", "pred_convention"])]
+    pub images: Option<PathBuf>,
+
+    /// Validity mask (one-pair mode): 8-bit image of the ground truth's size, non-zero = valid.
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+
+    /// Alignment before scoring: none | median | scale-shift | auto (none for metric
+    /// predictions, scale-shift in inverse-depth space for inverse-relative ones).
+    #[arg(long, default_value = "auto", value_parser = parse_align)]
+    pub align: Align,
+
+    /// What the prediction file's values mean (one-pair mode): metric | inverse-relative.
+    /// In dataset mode the model states it.
+    #[arg(long, default_value = "metric", value_parser = parse_conv)]
+    pub pred_convention: Convention,
+
+    /// Ground truth at or below this is invalid; predictions are clipped up to it.
+    #[arg(long, default_value_t = 1e-3)]
+    pub min_depth: f64,
+
+    /// Ground truth at or above this is invalid; predictions are clipped down to it.
+    /// Default: no upper bound.
+    #[arg(long)]
+    pub max_depth: Option<f64>,
+
+    /// Scale of 16-bit PNG ground truth (metres per unit).
+    #[arg(long, default_value_t = 1.0 / 65535.0)]
+    pub gt_scale: f64,
+
+    /// Scale of a 16-bit PNG prediction (the `X-Depth-Scale` of a png16 depth response).
+    #[arg(long, default_value_t = 1.0 / 65535.0)]
+    pub pred_scale: f64,
+
+    /// Depth model for dataset mode (`prior`: the native domain projection).
+    #[arg(long)]
+    pub model: Option<String>,
+
+    /// Enhancement methods to compare in dataset mode, comma-separated.
+    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    pub compare: Vec<Method>,
+
+    /// Refinement of the predicted maps in dataset mode (as `/depth`'s `refine`).
+    #[arg(long, default_value = "guided", value_parser = parse_refine)]
+    pub refine: Refine,
+
+    /// Dataset-mode output.
+    #[arg(long, value_enum)]
+    pub format: Option<TableFormat>,
+
+    /// Worker threads for dataset mode (default: the number of cores).
+    #[arg(long)]
+    pub workers: Option<usize>,
+}
+
+fn parse_align(s: &str) -> Result<Align, String> {
+    s.parse().map_err(|e: crate::eval::EvalError| e.to_string())
+}
+
+fn parse_conv(s: &str) -> Result<Convention, String> {
+    parse_convention(s).map_err(|e| e.to_string())
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.trim()
+        .parse()
+        .map_err(|e: crate::enhance::EnhanceError| e.to_string())
+}
+
+fn parse_refine(s: &str) -> Result<Refine, String> {
+    s.parse().map_err(|e: crate::error::Error| e.to_string())
+}
+
+pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
+    let opts = EvalOptions {
+        align: args.align,
+        min_depth: args.min_depth,
+        max_depth: args.max_depth.unwrap_or(f64::INFINITY),
+        pred_convention: args.pred_convention,
+    };
+    opts.validate()?;
+    for (name, s) in [
+        ("--gt-scale", args.gt_scale),
+        ("--pred-scale", args.pred_scale),
+    ] {
+        if !(s.is_finite() && s > 0.0) {
+            bail!("{name} must be a finite number > 0, got {s}");
+        }
+    }
+    match (&args.pred, &args.images) {
+        (Some(pred), None) => {
+            let out = evaluate_pair(pred, &args, &opts)?;
+            println!("{}", serde_json::to_string_pretty(&out)?);
+            Ok(())
+        }
+        (None, Some(images)) => run_dataset(images, &args, &opts),
+        _ => bail!("give either --pred FILE (one pair) or --images DIR (dataset mode) with --gt"),
+    }
+}
+
+/// The one-pair JSON: the evaluation (metric keys at the top level) plus what was compared.
+#[derive(serde::Serialize)]
+struct PairOutput<'a> {
+    #[serde(flatten)]
+    evaluation: Evaluation,
+    pred: &'a Path,
+    gt: &'a Path,
+    mask: Option<&'a Path>,
+    align: Align,
+    min_depth: f64,
+    /// Absent when unbounded (JSON has no infinity).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_depth: Option<f64>,
+}
+
+fn read(path: &Path, what: &str) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read {what} {}", path.display()))
+}
+
+fn evaluate_pair<'a>(
+    pred_path: &'a Path,
+    args: &'a EvaluateArgs,
+    opts: &EvalOptions,
+) -> anyhow::Result<PairOutput<'a>> {
+    let limits = DecodeLimits::default();
+    let pred = codec::decode_depth(&read(pred_path, "prediction")?, args.pred_scale, &limits)
+        .with_context(|| format!("prediction {}", pred_path.display()))?;
+    let gt = codec::decode_depth(&read(&args.gt, "ground truth")?, args.gt_scale, &limits)
+        .with_context(|| format!("ground truth {}", args.gt.display()))?;
+    let mask = match &args.mask {
+        Some(p) => Some(
+            codec::decode_mask(&read(p, "mask")?, &limits)
+                .with_context(|| format!("mask {}", p.display()))?,
+        ),
+        None => None,
+    };
+    let evaluation = evaluate(&pred, &gt, mask.as_ref(), opts)?;
+    Ok(PairOutput {
+        evaluation,
+        pred: pred_path,
+        gt: &args.gt,
+        mask: args.mask.as_deref(),
+        align: opts.align,
+        min_depth: opts.min_depth,
+        max_depth: args.max_depth,
+    })
+}
+
+/// File names (not paths) of the regular files in `dir`.
+fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let entry = entry?;
+        if entry.file_type()?.is_file()
+            && let Some(n) = entry.file_name().to_str()
+        {
+            names.push(n.to_string());
+        }
+    }
+    Ok(names)
+}
+
+fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow::Result<()> {
+    let methods: Vec<Method> = if args.compare.is_empty() {
+        DEFAULT_METHODS.to_vec()
+    } else {
+        args.compare.clone()
+    };
+    let model = args
+        .model
+        .clone()
+        .unwrap_or_else(|| crate::pipeline::PRIOR.to_string());
+    let pairing = dataset::pair_by_stem(&list(images)?, &list(&args.gt)?);
+    if pairing.pairs.is_empty() {
+        bail!(
+            "no image in {} has ground truth in {} (expected e.g. 0003.tiff ↔ 0003_depth.tif, \
+             or the same stem)",
+            images.display(),
+            args.gt.display()
+        );
+    }
+
+    let workers = args
+        .workers
+        .unwrap_or_else(crate::config::available_cores)
+        .max(1);
+    let services = Services::local(workers);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let handle = runtime.handle().clone();
+    let limits = *services.limits();
+
+    let load = |p: &Pair| -> Result<Sample<Arc<RgbImage>>, String> {
+        let read = |dir: &Path, name: &str| {
+            std::fs::read(dir.join(name)).map_err(|e| format!("cannot read {name}: {e}"))
+        };
+        let img = codec::decode_rgb8(&read(images, &p.image)?, &limits)
+            .map_err(|e| format!("image {}: {e}", p.image))?;
+        let gt = codec::decode_depth(&read(&args.gt, &p.gt)?, args.gt_scale, &limits)
+            .map_err(|e| format!("ground truth {}: {e}", p.gt))?;
+        Ok(Sample {
+            image: Arc::new(img),
+            gt,
+            mask: None,
+        })
+    };
+    let predict = |img: &Arc<RgbImage>, method: Method| -> Result<Prediction, String> {
+        let o = DepthOptions {
+            model: Some(model.clone()),
+            enhance: EnhanceParams {
+                method,
+                ..EnhanceParams::default()
+            },
+            refine: args.refine,
+            ..DepthOptions::default()
+        };
+        let p = handle
+            .block_on(services.predict_image(img.clone(), &o))
+            .map_err(|e| e.to_string())?;
+        Ok(Prediction {
+            map: p.map,
+            convention: p.info.convention,
+        })
+    };
+
+    // Parallel over pairs: each pair's methods share one rayon thread, the CPU pool bounds
+    // the depth work itself.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .build()?;
+    let bar = if std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new(pairing.pairs.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} pairs {elapsed} (eta {eta})",
+            )
+            .expect("valid template"),
+        );
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut report =
+        pool.install(|| dataset::run(&pairing.pairs, &methods, opts, load, predict, || bar.inc(1)));
+    bar.finish_and_clear();
+    let mut skipped = pairing.unmatched;
+    skipped.append(&mut report.skipped);
+    report.skipped = skipped;
+
+    match args.format.unwrap_or(TableFormat::Markdown) {
+        TableFormat::Markdown => print!("{}", table::markdown(&report)),
+        TableFormat::Json => println!("{}", table::json(&report)),
+    }
+    if report.pairs == 0 {
+        bail!(
+            "none of the {} pairs could be evaluated (see skipped)",
+            pairing.pairs.len()
+        );
+    }
+    Ok(())
 }
