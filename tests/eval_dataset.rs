@@ -7,6 +7,8 @@ use aquadepth::eval::dataset::{self, DEFAULT_METHODS, Pair, Prediction, Sample, 
 use aquadepth::eval::{Align, EvalOptions, evaluate, table};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+mod eval_support;
+
 fn names(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()
 }
@@ -281,4 +283,69 @@ fn renders_table_one_as_markdown_and_json() {
         text.find("\"fusion\"").unwrap(),
     );
     assert!(a < b && b < c);
+}
+
+/// The runner on the real shared pipeline (native prior, every default enhancement) over
+/// rendered frames, through the library: the same wiring as `aquadepth evaluate --images`.
+#[test]
+fn runner_on_the_real_prior_pipeline_over_rendered_frames() {
+    use aquadepth::enhance::EnhanceParams;
+    use aquadepth::pipeline::{DepthOptions, Services};
+    use std::sync::Arc;
+
+    let services = Services::local(2);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let scenes: Vec<eval_support::Scene> = (0..3).map(|i| eval_support::scene(96, 64, i)).collect();
+    let pairs: Vec<Pair> = (0..3).map(|i| pair(&i.to_string())).collect();
+    let load = |p: &Pair| -> Result<Sample<Arc<image::RgbImage>>, String> {
+        let s = &scenes[p.stem.parse::<usize>().unwrap()];
+        Ok(Sample {
+            image: Arc::new(s.image.clone()),
+            gt: s.depth.clone(),
+            mask: None,
+        })
+    };
+    let predict = |img: &Arc<image::RgbImage>, method: Method| -> Result<Prediction, String> {
+        let o = DepthOptions {
+            enhance: EnhanceParams {
+                method,
+                ..EnhanceParams::default()
+            },
+            ..DepthOptions::default()
+        };
+        let p = rt
+            .block_on(services.predict_image(img.clone(), &o))
+            .map_err(|e| e.to_string())?;
+        Ok(Prediction {
+            map: p.map,
+            convention: p.info.convention,
+        })
+    };
+    let report = dataset::run(
+        &pairs,
+        &DEFAULT_METHODS,
+        &EvalOptions::default(),
+        load,
+        predict,
+        || {},
+    );
+    assert!(report.skipped.is_empty(), "{:?}", report.skipped);
+    assert_eq!(report.pairs, 3);
+    assert_eq!(report.results.len(), 5);
+    // The zero corner (no measurement) is excluded: 96·64 − 12·8 valid pixels per frame.
+    let valid = 3 * (96 * 64 - 12 * 8);
+    for (method, m) in &report.results {
+        assert_eq!(m.valid_pixels, valid, "{method}");
+        assert!(m.values().iter().all(|v| v.is_finite()), "{method}: {m:?}");
+        assert!(m.delta3 > 0.0 && m.delta3 <= 1.0, "{method}: {m:?}");
+    }
+    // On a raw rendered frame the prior is monotone in depth, so after the inverse-space fit
+    // it must rank and scale the scene well; a flipped convention would not.
+    let raw = report.results[0].1;
+    eprintln!("raw prior on rendered frames: {raw:?}");
+    assert!(raw.abs_rel < 0.25 && raw.delta1 > 0.6, "{raw:?}");
 }
