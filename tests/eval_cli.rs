@@ -499,6 +499,28 @@ fn dataset_mode_prints_table_one_for_a_rendered_flsea_folder() {
         "progress bar drawn off a TTY"
     );
 
+    // Datasets linked in rather than copied: symbolic links are followed.
+    let (lrgb, ldepth) = (
+        dir.path().join("linked/rgb"),
+        dir.path().join("linked/depth"),
+    );
+    std::fs::create_dir_all(&lrgb).unwrap();
+    std::fs::create_dir_all(&ldepth).unwrap();
+    std::os::unix::fs::symlink(rgb.join("0001.tiff"), lrgb.join("0001.tiff")).unwrap();
+    std::os::unix::fs::symlink(depth.join("0001_depth.tif"), ldepth.join("0001_depth.tif"))
+        .unwrap();
+    let v = ok_json(&[
+        "--images",
+        p(&lrgb),
+        "--gt",
+        p(&ldepth),
+        "--format",
+        "json",
+        "--compare",
+        "none",
+    ]);
+    assert_eq!(v["pairs"], 1, "{v}");
+
     // Nothing pairs: exit 1 with the expected layouts named.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -188,12 +188,13 @@ fn evaluate_pair<'a>(
     })
 }
 
-/// File names (not paths) of the regular files in `dir`.
+/// File names (not paths) of the regular files in `dir`, symbolic links followed (datasets
+/// are often linked in rather than copied).
 fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
         let entry = entry?;
-        if entry.file_type()?.is_file()
+        if std::fs::metadata(entry.path()).is_ok_and(|m| m.is_file())
             && let Some(n) = entry.file_name().to_str()
         {
             names.push(n.to_string());
