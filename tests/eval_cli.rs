@@ -391,8 +391,14 @@ fn flsea_like(root: &Path, frames: u32) -> (PathBuf, PathBuf, Vec<eval_support::
 }
 
 /// What the dataset mode must print, computed in-process: shared pipeline + evaluate + mean.
-fn expected_rows(scenes: &[eval_support::Scene], methods: &[Method]) -> Vec<Metrics> {
-    let services = Services::local(1);
+fn expected_rows(
+    scenes: &[eval_support::Scene],
+    methods: &[Method],
+    onnx: Option<&Path>,
+) -> Vec<Metrics> {
+    let models: Vec<PathBuf> = onnx.into_iter().map(Path::to_path_buf).collect();
+    let services = Services::local(1, &models, Default::default()).unwrap();
+    let model = onnx.map(|_| services.models().names()[0].clone());
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -404,6 +410,7 @@ fn expected_rows(scenes: &[eval_support::Scene], methods: &[Method]) -> Vec<Metr
                 .iter()
                 .map(|s| {
                     let o = DepthOptions {
+                        model: model.clone(),
                         enhance: EnhanceParams {
                             method,
                             ..EnhanceParams::default()
@@ -461,7 +468,7 @@ fn dataset_mode_prints_table_one_for_a_rendered_flsea_folder() {
     ];
     let results = v["results"].as_object().unwrap();
     assert_eq!(results.len(), 5);
-    for (method, want) in methods.iter().zip(expected_rows(&scenes, &methods)) {
+    for (method, want) in methods.iter().zip(expected_rows(&scenes, &methods, None)) {
         assert_metrics(&results[method.name()], &want, 1e-12);
     }
 
@@ -538,4 +545,51 @@ fn dataset_mode_prints_table_one_for_a_rendered_flsea_folder() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown enhancement method 'sharpen'"));
+}
+
+/// `--model` with the repository's ONNX prior (`models/prior`, the UDepth contract: 640×480 in,
+/// 320×240 out, resized back): the rows equal the in-process pipeline with that model. Needs
+/// ONNX Runtime (scripts/install-ort.sh), as every ONNX test of the project.
+#[test]
+fn dataset_mode_runs_an_onnx_model_folder() {
+    aquadepth::engine::runtime::ensure().unwrap_or_else(|e| {
+        panic!("this test needs ONNX Runtime: {e}\n(install it with scripts/install-ort.sh)")
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let (rgb, depth, scenes) = flsea_like(dir.path(), 2);
+    let model_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/prior");
+    let methods = [Method::None, Method::Fusion];
+    let v = ok_json(&[
+        "--images",
+        p(&rgb),
+        "--gt",
+        p(&depth),
+        "--format",
+        "json",
+        "--compare",
+        "none,fusion",
+        "--model",
+        p(&model_dir),
+    ]);
+    assert_eq!(v["pairs"], 2, "{v}");
+    let want = expected_rows(&scenes, &methods, Some(&model_dir));
+    for (method, want) in methods.iter().zip(&want) {
+        assert_metrics(&v["results"][method.name()], want, 1e-12);
+    }
+    // The ONNX graph sees the frame at 640×480 and answers at 320×240: not the native prior's
+    // numbers, though close to them.
+    let native = expected_rows(&scenes, &methods[..1], None);
+    assert_ne!(want[0].abs_rel, native[0].abs_rel);
+
+    fails_with(
+        &[
+            "--images",
+            p(&rgb),
+            "--gt",
+            p(&depth),
+            "--model",
+            "no-such-model",
+        ],
+        "neither \"prior\", \"prior-onnx\" nor an existing model folder",
+    );
 }

@@ -293,7 +293,7 @@ fn runner_on_the_real_prior_pipeline_over_rendered_frames() {
     use aquadepth::pipeline::{DepthOptions, Services};
     use std::sync::Arc;
 
-    let services = Services::local(2);
+    let services = Services::local(2, &[], Default::default()).unwrap();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()

@@ -7,10 +7,11 @@
 
 use crate::codec::{self, DecodeLimits};
 use crate::depth::Convention;
+use crate::engine::PoolConfig;
 use crate::enhance::{EnhanceParams, Method};
 use crate::eval::dataset::{self, DEFAULT_METHODS, Pair, Prediction, Sample};
 use crate::eval::{Align, EvalOptions, Evaluation, evaluate, parse_convention, table};
-use crate::pipeline::{DepthOptions, Refine, Services};
+use crate::pipeline::{DepthOptions, EMBEDDED_PRIOR, PRIOR, Refine, Services};
 use anyhow::{Context, bail};
 use image::RgbImage;
 use std::io::IsTerminal;
@@ -74,7 +75,8 @@ pub struct EvaluateArgs {
     #[arg(long, default_value_t = 1.0 / 65535.0)]
     pub pred_scale: f64,
 
-    /// Depth model for dataset mode (`prior`: the native domain projection).
+    /// Depth model for dataset mode: `prior` (default, the native domain projection),
+    /// `prior-onnx` (its embedded ONNX graph), or an ONNX model folder / manifest file.
     #[arg(long)]
     pub model: Option<String>,
 
@@ -203,16 +205,42 @@ fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
     Ok(names)
 }
 
+/// The shared services for `--model`, and the model name to ask the pipeline for:
+/// `prior` (default) is the native domain projection; `prior-onnx` the embedded ONNX graph of
+/// it; anything else is a model folder or manifest file, loaded into the registry, which must
+/// come up ready (ONNX Runtime present, manifest valid) before any pair runs.
+fn services_for(model: Option<&str>, workers: usize) -> anyhow::Result<(Services, String)> {
+    let pool = PoolConfig::default();
+    match model.unwrap_or(PRIOR) {
+        PRIOR => Ok((Services::local(workers, &[], pool)?, PRIOR.to_string())),
+        name => {
+            let path = PathBuf::from(name);
+            if name != EMBEDDED_PRIOR && !path.exists() {
+                bail!(
+                    "--model {name:?} is neither {PRIOR:?}, {EMBEDDED_PRIOR:?} nor an existing \
+                     model folder or manifest"
+                );
+            }
+            let services = Services::local(workers, &[path], pool)?;
+            let info = services.models().list();
+            let entry = info
+                .first()
+                .ok_or_else(|| anyhow::anyhow!("--model {name:?}: no model was loaded"))?;
+            if let Some(err) = &entry.error {
+                bail!("model {name:?} could not be loaded: {err}");
+            }
+            let resolved = entry.name.clone();
+            Ok((services, resolved))
+        }
+    }
+}
+
 fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow::Result<()> {
     let methods: Vec<Method> = if args.compare.is_empty() {
         DEFAULT_METHODS.to_vec()
     } else {
         args.compare.clone()
     };
-    let model = args
-        .model
-        .clone()
-        .unwrap_or_else(|| crate::pipeline::PRIOR.to_string());
     let pairing = dataset::pair_by_stem(&list(images)?, &list(&args.gt)?);
     if pairing.pairs.is_empty() {
         bail!(
@@ -227,7 +255,7 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         .workers
         .unwrap_or_else(crate::config::available_cores)
         .max(1);
-    let services = Services::local(workers);
+    let (services, model) = services_for(args.model.as_deref(), workers)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
