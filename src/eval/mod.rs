@@ -176,16 +176,11 @@ pub fn evaluate(
         });
     }
 
-    let (pred_values, resized) = if (pred.width, pred.height) == (gt.width, gt.height) {
-        (
-            pred.data
-                .iter()
-                .map(|&v| f64::from(v))
-                .collect::<Vec<f64>>(),
-            None,
-        )
+    // Resized values only when the sizes differ; otherwise the f32 map is read in place (no
+    // full-size f64 copy of an 8K frame).
+    let (resampled, resized) = if (pred.width, pred.height) == (gt.width, gt.height) {
+        (None, None)
     } else {
-        let values = resize::bilinear(pred, gt.width, gt.height);
         let r = Resized {
             from: Size {
                 width: pred.width,
@@ -196,13 +191,17 @@ pub fn evaluate(
                 height: gt.height,
             },
         };
-        (values, Some(r))
+        (Some(resize::bilinear(pred, gt.width, gt.height)), Some(r))
+    };
+    let pred_at = |i: usize| match &resampled {
+        Some(v) => v[i],
+        None => f64::from(pred.data[i]),
     };
 
     // Gather the valid pixels once; counters say which test emptied the set.
     let (mut g, mut p) = (Vec::new(), Vec::new());
     let (mut in_range, mut in_mask) = (0u64, 0u64);
-    for (i, (&gv, &pv)) in gt.data.iter().zip(&pred_values).enumerate() {
+    for (i, &gv) in gt.data.iter().enumerate() {
         let gv = f64::from(gv);
         if !(gv.is_finite() && gv > opts.min_depth && gv < opts.max_depth) {
             continue;
@@ -212,6 +211,7 @@ pub fn evaluate(
             continue;
         }
         in_mask += 1;
+        let pv = pred_at(i);
         if !pv.is_finite() {
             continue;
         }
@@ -237,14 +237,18 @@ pub fn evaluate(
     let convention = opts.pred_convention;
     let space = Space::of(convention);
     let method = opts.align.resolve(convention);
-    let target: Vec<f64> = match space {
-        Space::Depth => g.clone(),
-        Space::Inverse => g.iter().map(|v| 1.0 / v).collect(),
+    let inverse_target: Vec<f64>;
+    let target: &[f64] = match space {
+        Space::Depth => &g,
+        Space::Inverse => {
+            inverse_target = g.iter().map(|v| 1.0 / v).collect();
+            &inverse_target
+        }
     };
     let (scale, shift) = match method {
         Align::None | Align::Auto => (1.0, 0.0),
-        Align::Median => (align::fit_median(&p, &target)?, 0.0),
-        Align::ScaleShift => align::fit_scale_shift(&p, &target)?,
+        Align::Median => (align::fit_median(&p, target)?, 0.0),
+        Align::ScaleShift => align::fit_scale_shift(&p, target)?,
     };
 
     let (mut clipped_low, mut clipped_high) = (0u64, 0u64);
