@@ -528,6 +528,27 @@ fn dataset_mode_prints_table_one_for_a_rendered_flsea_folder() {
     ]);
     assert_eq!(v["pairs"], 1, "{v}");
 
+    // One folder holding both: the `_depth` files are ground truth, not images.
+    let mixed = dir.path().join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    std::fs::copy(rgb.join("0002.tiff"), mixed.join("0002.tiff")).unwrap();
+    std::fs::copy(depth.join("0002_depth.tif"), mixed.join("0002_depth.tif")).unwrap();
+    let v = ok_json(&[
+        "--images",
+        p(&mixed),
+        "--gt",
+        p(&mixed),
+        "--format",
+        "json",
+        "--compare",
+        "none",
+    ]);
+    assert_eq!(
+        (v["pairs"].as_u64(), v["skipped"].as_array().map(Vec::len)),
+        (Some(1), Some(0)),
+        "{v}"
+    );
+
     // Nothing pairs: exit 1 with the expected layouts named.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();

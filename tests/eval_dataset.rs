@@ -349,3 +349,31 @@ fn runner_on_the_real_prior_pipeline_over_rendered_frames() {
     eprintln!("raw prior on rendered frames: {raw:?}");
     assert!(raw.abs_rel < 0.25 && raw.delta1 > 0.6, "{raw:?}");
 }
+
+#[test]
+fn one_folder_holding_images_and_ground_truth() {
+    let files = names(&[
+        "0001.png",
+        "0001_depth.png",
+        "0002.tiff",
+        "0002_depth.tif",
+        "0003.png",
+        "x.csv",
+    ]);
+    let p = dataset::pair_in_one_folder(&files);
+    let got: Vec<(&str, &str)> = p
+        .pairs
+        .iter()
+        .map(|p| (p.image.as_str(), p.gt.as_str()))
+        .collect();
+    assert_eq!(
+        got,
+        vec![
+            ("0001.png", "0001_depth.png"),
+            ("0002.tiff", "0002_depth.tif")
+        ]
+    );
+    // The ground-truth files are not reported as images without ground truth; 0003 is.
+    let unmatched: Vec<&str> = p.unmatched.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(unmatched, vec!["0003.png"]);
+}

@@ -241,7 +241,12 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
     } else {
         args.compare.clone()
     };
-    let pairing = dataset::pair_by_stem(&list(images)?, &list(&args.gt)?);
+    let same_folder = std::fs::canonicalize(images).ok() == std::fs::canonicalize(&args.gt).ok();
+    let pairing = if same_folder {
+        dataset::pair_in_one_folder(&list(images)?)
+    } else {
+        dataset::pair_by_stem(&list(images)?, &list(&args.gt)?)
+    };
     if pairing.pairs.is_empty() {
         bail!(
             "no image in {} has ground truth in {} (expected e.g. 0003.tiff ↔ 0003_depth.tif, \

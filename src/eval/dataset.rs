@@ -119,6 +119,27 @@ pub fn pair_by_stem(images: &[String], gts: &[String]) -> Pairing {
     out
 }
 
+/// Pairing when images and ground truth share one folder: only files with a ground-truth
+/// suffix (`NNNN_depth.tif`, …) can be ground truth — a file cannot be its own — and those that
+/// pair with an image are not also treated as images.
+pub fn pair_in_one_folder(files: &[String]) -> Pairing {
+    let suffixed: Vec<String> = files
+        .iter()
+        .filter(|f| {
+            split_ext(f).is_some_and(|(stem, _)| {
+                GT_SUFFIXES
+                    .iter()
+                    .any(|s| stem.strip_suffix(s).is_some_and(|k| !k.is_empty()))
+            })
+        })
+        .cloned()
+        .collect();
+    let mut out = pair_by_stem(files, &suffixed);
+    let used: std::collections::BTreeSet<String> = out.pairs.iter().map(|p| p.gt.clone()).collect();
+    out.unmatched.retain(|s| !used.contains(&s.name));
+    out
+}
+
 /// What the loader gives for one pair: the camera image (of whatever type the predictor
 /// reads), the ground truth and an optional mask.
 pub struct Sample<I> {
