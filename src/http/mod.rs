@@ -1,1 +1,136 @@
-//! The HTTP layer (SPEC §4): a thin axum router over [`crate::pipeline`].
+//! The HTTP layer (SPEC §4, §5): a thin axum router over [`crate::pipeline`].
+//!
+//! Handlers parse the request (query, raw body or multipart, content negotiation), call the
+//! shared pipeline operation, and write the response and its headers; all CPU work happens in
+//! the pipeline's pools, never on the reactor threads. Middleware, outermost first:
+//! request id + tracing span → request metrics → problem+json for every error → panic
+//! containment (500, the process stays up) → request time limit → API keys → body limit.
+//!
+//! [`serve`] runs the router on a bound listener until a shutdown future resolves, then flips
+//! readiness to draining, lets in-flight requests finish within the grace period, and returns.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::StatusCode;
+use axum::middleware::{from_fn, from_fn_with_state};
+use axum::routing::{get, post};
+use tokio::net::TcpListener;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::timeout::TimeoutLayer;
+
+pub mod auth;
+pub mod health;
+pub mod layers;
+pub mod metrics;
+pub mod openapi;
+pub mod problem;
+pub mod shutdown;
+pub mod state;
+
+pub use state::{AppState, Phase};
+
+/// Every route the server answers, as (method, path). `/docs` also serves `/docs/` and the
+/// Swagger UI's assets below it.
+pub const ROUTES: &[(&str, &str)] = &[
+    ("POST", "/enhance"),
+    ("POST", "/depth"),
+    ("POST", "/evaluate"),
+    ("GET", "/healthz"),
+    ("GET", "/readyz"),
+    ("GET", "/models"),
+    ("GET", "/metrics"),
+    ("GET", "/openapi.json"),
+    ("GET", "/docs"),
+];
+
+/// Headroom added to the queue timeout for the whole-request time limit (upload, decode,
+/// encode); a request past it is answered 504 and its work is dropped.
+pub const REQUEST_TIME_HEADROOM: Duration = Duration::from_secs(60);
+
+/// The routes, without middleware. Tests may add routes before [`with_middleware`].
+pub fn routes() -> Router<AppState> {
+    Router::new()
+        .route("/healthz", get(health::healthz))
+        .route("/readyz", get(health::readyz))
+        .route("/metrics", get(metrics::metrics_handler))
+        .route("/openapi.json", get(openapi::openapi_json))
+        .merge(openapi::swagger_ui())
+}
+
+/// Wrap routes in the service's middleware and bind the state.
+pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
+    let cfg = state.config();
+    let request_time = Duration::from_millis(cfg.queue_timeout_ms).saturating_add(REQUEST_TIME_HEADROOM);
+    let max_body = cfg.max_body_bytes;
+    // `Router::layer` wraps each route after matching, so the last layer added runs first.
+    routes
+        .fallback(|| async { StatusCode::NOT_FOUND })
+        .layer(DefaultBodyLimit::max(max_body))
+        .layer(RequestBodyLimitLayer::new(max_body))
+        .layer(from_fn_with_state(state.clone(), auth::require_key))
+        .layer(TimeoutLayer::with_status_code(StatusCode::GATEWAY_TIMEOUT, request_time))
+        .layer(CatchPanicLayer::custom(layers::panic_response))
+        .layer(from_fn(layers::problem_errors))
+        .layer(from_fn(metrics::track))
+        .layer(from_fn(layers::request_id))
+        .with_state(state)
+}
+
+/// The whole application.
+pub fn router(state: AppState) -> Router {
+    with_middleware(routes(), state)
+}
+
+/// Serve `router` on `listener` until `shutdown` resolves; then readiness turns 503 at once,
+/// new connections stop, and in-flight requests get `grace` to finish. Returns when they
+/// have (or when the grace period is over, logging how it ended).
+pub async fn serve_router(
+    listener: TcpListener,
+    router: Router,
+    state: AppState,
+    grace: Duration,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let (began_tx, began_rx) = tokio::sync::oneshot::channel::<Instant>();
+    let drain_state = state.clone();
+    let signal = async move {
+        shutdown.await;
+        drain_state.set_phase(Phase::Draining);
+        tracing::info!("draining: /readyz answers 503, in-flight requests are finishing");
+        let _ = began_tx.send(Instant::now());
+    };
+    let server = axum::serve(listener, router.into_make_service_with_connect_info::<SocketAddr>())
+        .with_graceful_shutdown(signal)
+        .into_future();
+    let deadline = async move {
+        match began_rx.await {
+            Ok(_) => tokio::time::sleep(grace).await,
+            Err(_) => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        res = server => {
+            tracing::info!("all connections closed");
+            res
+        }
+        () = deadline => {
+            tracing::warn!(grace_s = grace.as_secs_f64(), "grace period over with requests still in flight; closing");
+            Ok(())
+        }
+    }
+}
+
+/// [`serve_router`] with the application's router and the configured grace period.
+pub async fn serve(
+    listener: TcpListener,
+    state: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    let grace = Duration::from_secs(state.config().shutdown_grace_s);
+    serve_router(listener, router(state.clone()), state, grace, shutdown).await
+}
