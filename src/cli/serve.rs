@@ -45,7 +45,7 @@ pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
         if let Some(keys) = &keys {
             tracing::info!(keys = keys.len(), "API keys required (except /healthz and /readyz)");
         }
-        let state = AppState::new(cfg, keys, metrics);
+        let state = AppState::from_config(cfg, keys, metrics);
         state.set_phase(Phase::Ready);
         eprintln!("listening on {addr}");
         tracing::info!(%addr, "listening");

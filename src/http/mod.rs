@@ -24,9 +24,14 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
 
 pub mod auth;
+pub mod depth;
+pub mod enhance;
+pub mod evaluate;
 pub mod health;
+pub mod input;
 pub mod layers;
 pub mod metrics;
+pub mod models;
 pub mod openapi;
 pub mod problem;
 pub mod shutdown;
@@ -53,9 +58,15 @@ pub const ROUTES: &[(&str, &str)] = &[
 pub const REQUEST_TIME_HEADROOM: Duration = Duration::from_secs(60);
 
 /// The routes, without middleware. Tests may add routes before [`with_middleware`].
-pub fn routes() -> Router<AppState> {
-    Router::new()
-        .route("/healthz", get(health::healthz))
+pub fn routes(state: &AppState) -> Router<AppState> {
+    // Work endpoints refuse new requests at once while draining.
+    let work = Router::new()
+        .route("/enhance", post(enhance::enhance))
+        .route("/depth", post(depth::depth))
+        .route("/evaluate", post(evaluate::evaluate))
+        .route_layer(from_fn_with_state(state.clone(), layers::refuse_while_draining));
+    work.route("/healthz", get(health::healthz))
+        .route("/models", get(models::models))
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(metrics::metrics_handler))
         .route("/openapi.json", get(openapi::openapi_json))
@@ -83,7 +94,7 @@ pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
 
 /// The whole application.
 pub fn router(state: AppState) -> Router {
-    with_middleware(routes(), state)
+    with_middleware(routes(&state), state)
 }
 
 /// Serve `router` on `listener` until `shutdown` resolves; then readiness turns 503 at once,

@@ -14,6 +14,39 @@ use utoipa::{Modify, OpenApi};
 
 use super::problem::{PROBLEM_JSON, Problem};
 
+/// Binary content (an image or depth file).
+#[derive(utoipa::ToSchema)]
+#[schema(value_type = String, format = Binary)]
+#[allow(dead_code)]
+pub struct Binary(Vec<u8>);
+
+/// multipart/form-data upload of `/enhance` and `/depth`.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct ImageForm {
+    /// The image (PNG, JPEG, TIFF or WebP).
+    #[schema(value_type = String, format = Binary)]
+    image: Vec<u8>,
+}
+
+/// multipart/form-data upload of `/evaluate`.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct EvaluateForm {
+    /// Ground truth: 16-bit PNG (× `gt_scale`), 8-bit PNG (/255), float32 TIFF, OpenEXR or .npy.
+    #[schema(value_type = String, format = Binary)]
+    ground_truth: Vec<u8>,
+    /// A depth file to score (same formats); give this or `image`.
+    #[schema(value_type = Option<String>, format = Binary)]
+    prediction: Option<Vec<u8>>,
+    /// A camera image; the service predicts its depth. Give this or `prediction`.
+    #[schema(value_type = Option<String>, format = Binary)]
+    image: Option<Vec<u8>>,
+    /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
+    #[schema(value_type = Option<String>, format = Binary)]
+    mask: Option<Vec<u8>>,
+}
+
 /// Name of the bearer security scheme.
 pub const SECURITY_SCHEME: &str = "bearer";
 
@@ -27,8 +60,12 @@ pub const SECURITY_SCHEME: &str = "bearer";
         license(name = "Apache-2.0", identifier = "Apache-2.0")
     ),
     paths(
+        super::enhance::enhance,
+        super::depth::depth,
+        super::evaluate::evaluate,
         super::health::healthz,
         super::health::readyz,
+        super::models::models,
         super::metrics::metrics_handler,
         openapi_json,
         docs,

@@ -9,6 +9,8 @@ use metrics_exporter_prometheus::PrometheusHandle;
 
 use super::auth::ApiKeys;
 use crate::config::ServeConfig;
+use crate::error::{Error, Result};
+use crate::pipeline::Services;
 
 /// Where the server is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -40,6 +42,7 @@ impl Phase {
 }
 
 struct Inner {
+    services: Services,
     config: ServeConfig,
     keys: Option<ApiKeys>,
     phase: AtomicU8,
@@ -56,9 +59,10 @@ pub struct AppState {
 impl AppState {
     /// State for a server with these settings. Starts in [`Phase::Starting`]; call
     /// [`AppState::set_phase`] with `Ready` once models are loaded.
-    pub fn new(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+    pub fn new(services: Services, config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
         AppState {
             inner: Arc::new(Inner {
+                services,
                 config,
                 keys,
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
@@ -66,6 +70,39 @@ impl AppState {
                 started: Instant::now(),
             }),
         }
+    }
+
+    /// The shared pipeline operations.
+    /// The services a configuration asks for: a CPU pool of `workers` threads with a queue of
+    /// `queue_capacity`, the decoder limits, the queue timeout and the default model.
+    pub fn services_for(config: &ServeConfig) -> Services {
+        let sizing = config.resolved();
+        let cpu = std::sync::Arc::new(crate::pipeline::CpuPool::new("cpu", sizing.workers, config.queue_capacity));
+        let limits = crate::codec::DecodeLimits { max_pixels: config.max_pixels, ..Default::default() };
+        Services::new(
+            cpu,
+            limits,
+            std::time::Duration::from_millis(config.queue_timeout_ms),
+            config.default_model.clone(),
+        )
+    }
+
+    /// State built from a configuration alone (what `aquadepth serve` and the tests use).
+    pub fn from_config(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+        let services = AppState::services_for(&config);
+        AppState::new(services, config, keys, metrics)
+    }
+
+    pub fn services(&self) -> &Services {
+        &self.inner.services
+    }
+
+    /// Run blocking work on the pipeline's CPU pool under the queue timeout (for the few
+    /// steps the pipeline has no operation for: `/evaluate`'s file decoding and scoring).
+    pub async fn on_cpu<T: Send + 'static>(&self, f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
+        let deadline = Instant::now() + std::time::Duration::from_millis(self.inner.config.queue_timeout_ms);
+        let value: Result<T, Error> = self.inner.services.cpu().run(deadline, f).await?;
+        value
     }
 
     pub fn config(&self) -> &ServeConfig {
@@ -103,6 +140,11 @@ impl AppState {
 impl AppState {
     /// Configured models that failed to load, as readiness reasons.
     pub fn model_failures(&self) -> Vec<String> {
+        Vec::new()
+    }
+
+    /// The ONNX models for `/models`.
+    pub fn onnx_models(&self) -> Vec<super::models::ModelInfo> {
         Vec::new()
     }
 }
