@@ -26,7 +26,12 @@ async fn health_ready_and_models() {
     assert_eq!(res.status(), 200);
     let body: serde_json::Value = res.json().await.unwrap();
     assert_eq!(body["default_model"], "prior");
-    let prior = body["models"].as_array().unwrap().iter().find(|m| m["name"] == "prior").expect("prior listed");
+    let prior = body["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "prior")
+        .expect("prior listed");
     assert_eq!(prior["status"], "ready");
     assert_eq!(prior["backend"], "native");
     assert_eq!(prior["convention"], "inverse-relative");
@@ -44,14 +49,20 @@ async fn readiness_reports_starting_and_draining_and_work_is_refused_while_drain
     assert_eq!(res.headers()["content-type"], "application/json");
     let body: serde_json::Value = res.json().await.unwrap();
     assert_eq!(body["ready"], false);
-    assert!(body["reasons"][0].as_str().unwrap().starts_with("starting"), "{body}");
+    assert!(
+        body["reasons"][0].as_str().unwrap().starts_with("starting"),
+        "{body}"
+    );
 
     s.state.set_phase(Phase::Draining);
     let res = s.client.get(s.url("/readyz")).send().await.unwrap();
     assert_eq!(res.status(), 503);
     let body: serde_json::Value = res.json().await.unwrap();
     assert_eq!(body["phase"], "draining");
-    assert!(body["reasons"][0].as_str().unwrap().contains("draining"), "{body}");
+    assert!(
+        body["reasons"][0].as_str().unwrap().contains("draining"),
+        "{body}"
+    );
 
     // New work is refused at once with Retry-After; liveness stays up.
     let res = s
@@ -65,7 +76,15 @@ async fn readiness_reports_starting_and_draining_and_work_is_refused_while_drain
     assert_eq!(res.headers()["retry-after"], "1");
     let body = problem(res, 503).await;
     assert_eq!(body["code"], "overloaded");
-    assert_eq!(s.client.get(s.url("/healthz")).send().await.unwrap().status(), 200);
+    assert_eq!(
+        s.client
+            .get(s.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
     // Draining is final.
     s.state.set_phase(Phase::Ready);
     assert_eq!(s.state.phase(), Phase::Draining);
@@ -79,8 +98,9 @@ async fn openapi_json_equals_the_committed_file_and_documents_every_route() {
     assert_eq!(res.status(), 200);
     assert_eq!(res.headers()["content-type"], "application/json");
     let served = res.text().await.unwrap();
-    let committed = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
-        .expect("openapi/openapi.json is committed");
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json"))
+            .expect("openapi/openapi.json is committed");
     assert!(
         served == committed,
         "openapi/openapi.json is stale: regenerate it with `cargo run -- openapi -o openapi/openapi.json`"
@@ -92,31 +112,58 @@ async fn openapi_json_equals_the_committed_file_and_documents_every_route() {
     for (method, path) in ROUTES {
         let op = &doc["paths"][path][method.to_ascii_lowercase()];
         assert!(op.is_object(), "{method} {path} is not documented");
-        assert!(op["responses"]["200"].is_object() || op["responses"]["303"].is_object(), "{method} {path}");
+        assert!(
+            op["responses"]["200"].is_object() || op["responses"]["303"].is_object(),
+            "{method} {path}"
+        );
     }
     for path in ["/enhance", "/depth", "/evaluate"] {
         let op = &doc["paths"][path]["post"];
         for status in ["400", "401", "413", "415", "422", "500", "503", "504"] {
             assert!(op["responses"][status].is_object(), "{path} lacks {status}");
         }
-        assert!(op["requestBody"]["content"]["multipart/form-data"].is_object(), "{path}");
-        assert!(op["parameters"].as_array().is_some_and(|p| !p.is_empty()), "{path} documents its query");
+        assert!(
+            op["requestBody"]["content"]["multipart/form-data"].is_object(),
+            "{path}"
+        );
+        assert!(
+            op["parameters"].as_array().is_some_and(|p| !p.is_empty()),
+            "{path} documents its query"
+        );
     }
     let depth_headers = &doc["paths"]["/depth"]["post"]["responses"]["200"]["headers"];
-    for h in ["X-Model", "X-Depth-Convention", "X-Depth-Min", "X-Depth-Max", "X-Depth-Scale", "Server-Timing", "x-request-id"] {
+    for h in [
+        "X-Model",
+        "X-Depth-Convention",
+        "X-Depth-Min",
+        "X-Depth-Max",
+        "X-Depth-Scale",
+        "Server-Timing",
+        "x-request-id",
+    ] {
         assert!(depth_headers[h].is_object(), "/depth 200 lacks header {h}");
     }
     assert!(doc["components"]["responses"]["E503"]["headers"]["Retry-After"].is_object());
     assert!(doc["components"]["schemas"]["Problem"].is_object());
-    assert_eq!(doc["components"]["securitySchemes"]["bearer"]["scheme"], "bearer");
-    assert_eq!(doc["paths"]["/healthz"]["get"]["security"], serde_json::json!([{}]));
+    assert_eq!(
+        doc["components"]["securitySchemes"]["bearer"]["scheme"],
+        "bearer"
+    );
+    assert_eq!(
+        doc["paths"]["/healthz"]["get"]["security"],
+        serde_json::json!([{}])
+    );
     s.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn swagger_ui_is_served_from_vendored_assets() {
     let s = Server::start(&[]).await;
-    let client = reqwest::Client::builder().no_proxy().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let client = reqwest::Client::builder()
+        .no_proxy()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap();
     let res = client.get(s.url("/docs")).send().await.unwrap();
     assert_eq!(res.status(), 303);
     assert_eq!(res.headers()["location"], "/docs/");
@@ -124,11 +171,24 @@ async fn swagger_ui_is_served_from_vendored_assets() {
     assert_eq!(res.status(), 200);
     let html = res.text().await.unwrap();
     assert!(html.contains("swagger-ui"), "{html}");
-    assert!(!html.contains("cdn") && !html.contains("unpkg"), "no CDN: {html}");
-    let res = s.client.get(s.url("/docs/swagger-initializer.js")).send().await.unwrap();
+    assert!(
+        !html.contains("cdn") && !html.contains("unpkg"),
+        "no CDN: {html}"
+    );
+    let res = s
+        .client
+        .get(s.url("/docs/swagger-initializer.js"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.status(), 200);
     assert!(res.text().await.unwrap().contains("/openapi.json"));
-    let res = s.client.get(s.url("/docs/swagger-ui-bundle.js")).send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/docs/swagger-ui-bundle.js"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.status(), 200);
     assert!(res.bytes().await.unwrap().len() > 100_000);
     s.stop().await;
@@ -137,16 +197,34 @@ async fn swagger_ui_is_served_from_vendored_assets() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn request_ids_are_echoed_or_generated_on_every_response() {
     let s = Server::start(&[]).await;
-    let res = s.client.get(s.url("/healthz")).header("x-request-id", "robot-7.frame-42").send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/healthz"))
+        .header("x-request-id", "robot-7.frame-42")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.headers()["x-request-id"], "robot-7.frame-42");
     let res = s.client.get(s.url("/healthz")).send().await.unwrap();
     let id = res.headers()["x-request-id"].to_str().unwrap();
     assert_eq!(uuid::Uuid::parse_str(id).unwrap().get_version_num(), 4);
     // An unsafe id is replaced, not echoed.
-    let res = s.client.get(s.url("/healthz")).header("x-request-id", "a b").send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/healthz"))
+        .header("x-request-id", "a b")
+        .send()
+        .await
+        .unwrap();
     assert_ne!(res.headers()["x-request-id"], "a b");
     // Errors carry it too, in the header and the problem body.
-    let res = s.client.get(s.url("/nope")).header("x-request-id", "mine-1").send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/nope"))
+        .header("x-request-id", "mine-1")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.headers()["x-request-id"], "mine-1");
     let body = problem(res, 404).await;
     assert_eq!(body["request_id"], "mine-1");
@@ -156,7 +234,11 @@ async fn request_ids_are_echoed_or_generated_on_every_response() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unknown_route_and_wrong_method_are_problems() {
     let s = Server::start(&[]).await;
-    let body = problem(s.client.get(s.url("/no/such/route")).send().await.unwrap(), 404).await;
+    let body = problem(
+        s.client.get(s.url("/no/such/route")).send().await.unwrap(),
+        404,
+    )
+    .await;
     assert_eq!(body["code"], "not-found");
     let res = s.client.get(s.url("/enhance")).send().await.unwrap();
     assert_eq!(res.headers()["allow"], "POST");
@@ -164,7 +246,15 @@ async fn unknown_route_and_wrong_method_are_problems() {
     assert_eq!(body["code"], "method-not-allowed");
     let res = s.client.delete(s.url("/healthz")).send().await.unwrap();
     problem(res, 405).await;
-    assert_eq!(s.client.get(s.url("/healthz")).send().await.unwrap().status(), 200);
+    assert_eq!(
+        s.client
+            .get(s.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
     s.stop().await;
 }
 
@@ -177,14 +267,36 @@ async fn api_keys_guard_everything_but_probes() {
 
     // Missing key.
     let res = s.client.get(s.url("/models")).send().await.unwrap();
-    assert!(res.headers()["www-authenticate"].to_str().unwrap().starts_with("Bearer"));
+    assert!(
+        res.headers()["www-authenticate"]
+            .to_str()
+            .unwrap()
+            .starts_with("Bearer")
+    );
     let body = problem(res, 401).await;
     assert_eq!(body["code"], "unauthorized");
     // Wrong key, and a key of another scheme.
-    let res = s.client.get(s.url("/models")).bearer_auth("k-gamma").send().await.unwrap();
-    assert!(res.headers()["www-authenticate"].to_str().unwrap().contains("invalid_token"));
+    let res = s
+        .client
+        .get(s.url("/models"))
+        .bearer_auth("k-gamma")
+        .send()
+        .await
+        .unwrap();
+    assert!(
+        res.headers()["www-authenticate"]
+            .to_str()
+            .unwrap()
+            .contains("invalid_token")
+    );
     problem(res, 401).await;
-    let res = s.client.get(s.url("/metrics")).header("authorization", "Basic azphbHBoYQ==").send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/metrics"))
+        .header("authorization", "Basic azphbHBoYQ==")
+        .send()
+        .await
+        .unwrap();
     problem(res, 401).await;
     let res = s
         .client
@@ -196,14 +308,42 @@ async fn api_keys_guard_everything_but_probes() {
         .unwrap();
     problem(res, 401).await;
     // Probes stay open.
-    assert_eq!(s.client.get(s.url("/healthz")).send().await.unwrap().status(), 200);
-    assert_eq!(s.client.get(s.url("/readyz")).send().await.unwrap().status(), 200);
+    assert_eq!(
+        s.client
+            .get(s.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    assert_eq!(
+        s.client
+            .get(s.url("/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
     // Either key works afterwards.
     for key in ["k-alpha", "k-beta"] {
-        let res = s.client.get(s.url("/models")).bearer_auth(key).send().await.unwrap();
+        let res = s
+            .client
+            .get(s.url("/models"))
+            .bearer_auth(key)
+            .send()
+            .await
+            .unwrap();
         assert_eq!(res.status(), 200, "{key}");
     }
-    let res = s.client.get(s.url("/openapi.json")).header("authorization", "bearer k-alpha").send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url("/openapi.json"))
+        .header("authorization", "bearer k-alpha")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.status(), 200);
     s.stop().await;
 }
@@ -225,9 +365,20 @@ async fn a_panicking_handler_is_a_500_problem_and_the_server_stays_up() {
     for _ in 0..3 {
         let body = problem(s.client.get(s.url("/boom")).send().await.unwrap(), 500).await;
         assert_eq!(body["code"], "internal");
-        assert!(!body["detail"].as_str().unwrap().contains("deliberate"), "panic text is not leaked");
+        assert!(
+            !body["detail"].as_str().unwrap().contains("deliberate"),
+            "panic text is not leaked"
+        );
     }
-    assert_eq!(s.client.get(s.url("/healthz")).send().await.unwrap().status(), 200);
+    assert_eq!(
+        s.client
+            .get(s.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
     s.stop().await;
 }
 
@@ -237,22 +388,43 @@ async fn metrics_count_requests_by_endpoint_and_status() {
     for _ in 0..2 {
         s.client.get(s.url("/healthz")).send().await.unwrap();
     }
-    s.client.get(s.url("/definitely-missing")).send().await.unwrap();
+    s.client
+        .get(s.url("/definitely-missing"))
+        .send()
+        .await
+        .unwrap();
     let res = s.client.get(s.url("/metrics")).send().await.unwrap();
     assert_eq!(res.status(), 200);
-    assert!(res.headers()["content-type"].to_str().unwrap().starts_with("text/plain"));
+    assert!(
+        res.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/plain")
+    );
     let text = res.text().await.unwrap();
     let count = |needle: &str| -> f64 {
         text.lines()
-            .find(|l| l.starts_with("aquadepth_http_requests_total{") && needle.split(',').all(|n| l.contains(n)))
+            .find(|l| {
+                l.starts_with("aquadepth_http_requests_total{")
+                    && needle.split(',').all(|n| l.contains(n))
+            })
             .and_then(|l| l.rsplit(' ').next())
             .and_then(|v| v.parse().ok())
             .unwrap_or(0.0)
     };
     // The recorder is process-wide (other tests' servers add to it): at least ours.
-    assert!(count("endpoint=\"/healthz\",method=\"GET\",status=\"200\"") >= 2.0, "{text}");
-    assert!(count("endpoint=\"unmatched\",method=\"GET\",status=\"404\"") >= 1.0, "{text}");
-    assert!(text.contains("# TYPE aquadepth_http_request_duration_seconds histogram"), "{text}");
+    assert!(
+        count("endpoint=\"/healthz\",method=\"GET\",status=\"200\"") >= 2.0,
+        "{text}"
+    );
+    assert!(
+        count("endpoint=\"unmatched\",method=\"GET\",status=\"404\"") >= 1.0,
+        "{text}"
+    );
+    assert!(
+        text.contains("# TYPE aquadepth_http_request_duration_seconds histogram"),
+        "{text}"
+    );
     assert!(text.contains("aquadepth_http_request_duration_seconds_bucket{endpoint=\"/healthz\",method=\"GET\",le=\"0.005\"}"));
     s.stop().await;
 }

@@ -13,7 +13,8 @@ pub struct OpenapiArgs {
 pub fn run(args: OpenapiArgs) -> anyhow::Result<()> {
     let doc = crate::http::openapi::document_json();
     match args.output {
-        Some(path) => std::fs::write(&path, doc).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display())),
+        Some(path) => std::fs::write(&path, doc)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display())),
         None => {
             use std::io::Write;
             std::io::stdout().write_all(doc.as_bytes())?;

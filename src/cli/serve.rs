@@ -20,7 +20,12 @@ fn init_logging(format: LogFormat) {
         .with_ansi(std::io::stderr().is_terminal());
     let _ = match format {
         LogFormat::Text => builder.try_init(),
-        LogFormat::Json => builder.json().flatten_event(true).with_current_span(true).with_span_list(false).try_init(),
+        LogFormat::Json => builder
+            .json()
+            .flatten_event(true)
+            .with_current_span(true)
+            .with_span_list(false)
+            .try_init(),
     };
 }
 
@@ -43,13 +48,18 @@ pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
             .with_context(|| format!("cannot listen on {}", cfg.addr))?;
         let addr = listener.local_addr()?;
         if let Some(keys) = &keys {
-            tracing::info!(keys = keys.len(), "API keys required (except /healthz and /readyz)");
+            tracing::info!(
+                keys = keys.len(),
+                "API keys required (except /healthz and /readyz)"
+            );
         }
         let state = AppState::from_config(cfg, keys, metrics);
         state.set_phase(Phase::Ready);
         eprintln!("listening on {addr}");
         tracing::info!(%addr, "listening");
-        http::serve(listener, state, http::shutdown::signal()).await.context("server error")?;
+        http::serve(listener, state, http::shutdown::signal())
+            .await
+            .context("server error")?;
         let _ = (grace, Instant::now());
         tracing::info!("stopped");
         anyhow::Ok(())

@@ -44,17 +44,26 @@ impl ApiKeys {
             .map(|l| l.as_bytes().to_vec())
             .collect();
         if keys.is_empty() {
-            anyhow::bail!("the API keys file contains no key (one token per line, '#' starts a comment)");
+            anyhow::bail!(
+                "the API keys file contains no key (one token per line, '#' starts a comment)"
+            );
         }
-        if let Some(bad) = keys.iter().find(|k| k.iter().any(|b| b.is_ascii_whitespace() || !b.is_ascii_graphic())) {
-            anyhow::bail!("an API key contains whitespace or a non-printable character ({} bytes long)", bad.len());
+        if let Some(bad) = keys.iter().find(|k| {
+            k.iter()
+                .any(|b| b.is_ascii_whitespace() || !b.is_ascii_graphic())
+        }) {
+            anyhow::bail!(
+                "an API key contains whitespace or a non-printable character ({} bytes long)",
+                bad.len()
+            );
         }
         Ok(ApiKeys { keys })
     }
 
     pub fn load(path: &Path) -> anyhow::Result<ApiKeys> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("cannot read the API keys file {}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            anyhow::anyhow!("cannot read the API keys file {}: {e}", path.display())
+        })?;
         ApiKeys::parse(&text)
     }
 
@@ -98,11 +107,16 @@ pub async fn require_key(State(state): State<AppState>, req: Request, next: Next
     match bearer_token(&req) {
         Some(token) if keys.accepts(token) => next.run(req).await,
         Some(_) => {
-            let mut res =
-                Problem::from_kind(ErrorKind::Unauthorized, "the bearer token is not a valid API key").into_response();
+            let mut res = Problem::from_kind(
+                ErrorKind::Unauthorized,
+                "the bearer token is not a valid API key",
+            )
+            .into_response();
             res.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
-                header::HeaderValue::from_static("Bearer realm=\"aquadepth\", error=\"invalid_token\""),
+                header::HeaderValue::from_static(
+                    "Bearer realm=\"aquadepth\", error=\"invalid_token\"",
+                ),
             );
             res
         }

@@ -76,10 +76,15 @@ pub struct DepthQuery {
 
 /// The pipeline options of a query (400 on a bad value).
 pub fn options_of(q: &DepthQuery) -> Result<DepthOptions, ApiError> {
-    let mut opts = DepthOptions { model: q.model.clone(), ..DepthOptions::default() };
+    let mut opts = DepthOptions {
+        model: q.model.clone(),
+        ..DepthOptions::default()
+    };
     let mut enhance = EnhanceParams::default();
     if let Some(m) = &q.enhance {
-        enhance.method = m.parse::<Method>().map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
+        enhance.method = m
+            .parse::<Method>()
+            .map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
     }
     if let Some(s) = q.sigma {
         enhance.sigma = s;
@@ -183,9 +188,18 @@ pub async fn depth(
     let info = &out.info;
     let mut res = out.bytes.into_response();
     let h = res.headers_mut();
-    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(out.content_type));
-    h.insert("x-model", HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")));
-    h.insert("x-depth-convention", HeaderValue::from_static(info.convention.name()));
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(out.content_type),
+    );
+    h.insert(
+        "x-model",
+        HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")),
+    );
+    h.insert(
+        "x-depth-convention",
+        HeaderValue::from_static(info.convention.name()),
+    );
     h.insert("x-depth-min", num(info.min));
     h.insert("x-depth-max", num(info.max));
     if out.format == DepthFormat::Png16 {

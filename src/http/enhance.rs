@@ -56,7 +56,9 @@ pub struct EnhanceQuery {
 pub fn params_of(q: &EnhanceQuery) -> Result<EnhanceParams, ApiError> {
     let mut p = EnhanceParams::default();
     if let Some(m) = &q.method {
-        p.method = m.parse::<Method>().map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
+        p.method = m
+            .parse::<Method>()
+            .map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
     }
     if let Some(s) = q.sigma {
         p.sigma = s;
@@ -64,7 +66,8 @@ pub fn params_of(q: &EnhanceQuery) -> Result<EnhanceParams, ApiError> {
     if let Some(b) = q.compensate_blue {
         p.compensate_blue = b;
     }
-    p.validate().map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
+    p.validate()
+        .map_err(|e| ApiError::from(crate::error::Error::from(e)))?;
     Ok(p)
 }
 
@@ -73,12 +76,21 @@ pub fn image_format(q: Option<&str>, headers: &HeaderMap) -> Result<ImageFormat,
     match q {
         Some("png") => Ok(ImageFormat::Png),
         Some("jpeg") | Some("jpg") => Ok(ImageFormat::Jpeg),
-        Some(other) => Err(ApiError::bad_parameter(format!("unknown format '{other}' (expected png or jpeg)"))),
-        None => Ok(negotiate(headers, &[("image/png", ImageFormat::Png), ("image/jpeg", ImageFormat::Jpeg)])),
+        Some(other) => Err(ApiError::bad_parameter(format!(
+            "unknown format '{other}' (expected png or jpeg)"
+        ))),
+        None => Ok(negotiate(
+            headers,
+            &[
+                ("image/png", ImageFormat::Png),
+                ("image/jpeg", ImageFormat::Jpeg),
+            ],
+        )),
     }
 }
 
-/// `Server-Timing` value from pipeline timings: `name;dur=ms` for every stage that ran.
+/// `Server-Timing` value from pipeline timings: `name;dur=ms` for every stage, in pipeline
+/// order (0 for a stage the request did not have), so clients can parse a fixed set.
 pub fn server_timing(t: &crate::pipeline::Timings) -> HeaderValue {
     let text = t
         .entries()
@@ -133,9 +145,15 @@ pub async fn enhance(
     let out = state.services().enhance(bytes, params, format).await?;
     let mut res = out.bytes.into_response();
     let h = res.headers_mut();
-    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(out.content_type));
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(out.content_type),
+    );
     h.insert("server-timing", server_timing(&out.timings));
-    h.insert("x-enhance-method", HeaderValue::from_static(params.method.name()));
+    h.insert(
+        "x-enhance-method",
+        HeaderValue::from_static(params.method.name()),
+    );
     h.insert(header::VARY, HeaderValue::from_static("accept"));
     Ok(res)
 }

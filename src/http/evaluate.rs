@@ -131,10 +131,16 @@ fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, f64, f64), ApiError> {
         if s.is_finite() && s > 0.0 {
             Ok(s)
         } else {
-            Err(ApiError::bad_parameter(format!("{name} must be a finite number > 0, got {s}")))
+            Err(ApiError::bad_parameter(format!(
+                "{name} must be a finite number > 0, got {s}"
+            )))
         }
     };
-    Ok((o, scale(q.gt_scale, "gt_scale")?, scale(q.pred_scale, "pred_scale")?))
+    Ok((
+        o,
+        scale(q.gt_scale, "gt_scale")?,
+        scale(q.pred_scale, "pred_scale")?,
+    ))
 }
 
 fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
@@ -142,7 +148,9 @@ fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
     for name in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let m = name.parse::<Method>().map_err(Error::from)?;
         if out.contains(&m) {
-            return Err(ApiError::bad_parameter(format!("method '{name}' appears twice in compare")));
+            return Err(ApiError::bad_parameter(format!(
+                "method '{name}' appears twice in compare"
+            )));
         }
         out.push(m);
     }
@@ -160,20 +168,41 @@ struct Decoded {
     image: Option<image::RgbImage>,
 }
 
-fn decode_all(parts: BTreeMap<String, Bytes>, limits: DecodeLimits, gt_scale: f64, pred_scale: f64) -> Result<Decoded, Error> {
-    let labelled = |what: &'static str| move |e: codec::CodecError| -> Error {
-        let e = Error::from(e);
-        Error::new(e.kind, format!("{what}: {}", e.detail))
+fn decode_all(
+    parts: BTreeMap<String, Bytes>,
+    limits: DecodeLimits,
+    gt_scale: f64,
+    pred_scale: f64,
+) -> Result<Decoded, Error> {
+    let labelled = |what: &'static str| {
+        move |e: codec::CodecError| -> Error {
+            let e = Error::from(e);
+            Error::new(e.kind, format!("{what}: {}", e.detail))
+        }
     };
-    let gt = codec::decode_depth(&parts["ground_truth"], gt_scale, &limits).map_err(labelled("ground_truth"))?;
-    let mask = parts.get("mask").map(|b| codec::decode_mask(b, &limits)).transpose().map_err(labelled("mask"))?;
+    let gt = codec::decode_depth(&parts["ground_truth"], gt_scale, &limits)
+        .map_err(labelled("ground_truth"))?;
+    let mask = parts
+        .get("mask")
+        .map(|b| codec::decode_mask(b, &limits))
+        .transpose()
+        .map_err(labelled("mask"))?;
     let pred = parts
         .get("prediction")
         .map(|b| codec::decode_depth(b, pred_scale, &limits))
         .transpose()
         .map_err(labelled("prediction"))?;
-    let image = parts.get("image").map(|b| codec::decode_rgb8(b, &limits)).transpose().map_err(labelled("image"))?;
-    Ok(Decoded { gt, mask, pred, image })
+    let image = parts
+        .get("image")
+        .map(|b| codec::decode_rgb8(b, &limits))
+        .transpose()
+        .map_err(labelled("image"))?;
+    Ok(Decoded {
+        gt,
+        mask,
+        pred,
+        image,
+    })
 }
 
 /// `POST /evaluate`
@@ -214,16 +243,31 @@ pub async fn evaluate(
     require_multipart(req.headers())?;
     let parts = multipart_parts(req, &["ground_truth", "prediction", "image", "mask"]).await?;
     if !parts.contains_key("ground_truth") {
-        return Err(ApiError::bad_parameter("the multipart body has no 'ground_truth' part"));
+        return Err(ApiError::bad_parameter(
+            "the multipart body has no 'ground_truth' part",
+        ));
     }
-    let from_image = match (parts.contains_key("prediction"), parts.contains_key("image")) {
+    let from_image = match (
+        parts.contains_key("prediction"),
+        parts.contains_key("image"),
+    ) {
         (true, false) => false,
         (false, true) => true,
-        (true, true) => return Err(ApiError::bad_parameter("send either 'prediction' or 'image', not both")),
-        (false, false) => return Err(ApiError::bad_parameter("the multipart body needs a 'prediction' or an 'image' part")),
+        (true, true) => {
+            return Err(ApiError::bad_parameter(
+                "send either 'prediction' or 'image', not both",
+            ));
+        }
+        (false, false) => {
+            return Err(ApiError::bad_parameter(
+                "the multipart body needs a 'prediction' or an 'image' part",
+            ));
+        }
     };
     if !from_image && (q.compare.is_some() || q.model.is_some() || q.enhance.is_some()) {
-        return Err(ApiError::bad_parameter("compare, model and enhance apply only with an 'image' part"));
+        return Err(ApiError::bad_parameter(
+            "compare, model and enhance apply only with an 'image' part",
+        ));
     }
     let methods = match (&q.compare, &q.enhance) {
         (Some(list), _) => Some(methods_of(list)?),
@@ -234,16 +278,30 @@ pub async fn evaluate(
 
     let services = state.services().clone();
     let limits = *services.limits();
-    let decoded = state.on_cpu(move || decode_all(parts, limits, gt_scale, pred_scale)).await?;
-    let Decoded { gt, mask, pred, image } = decoded;
+    let decoded = state
+        .on_cpu(move || decode_all(parts, limits, gt_scale, pred_scale))
+        .await?;
+    let Decoded {
+        gt,
+        mask,
+        pred,
+        image,
+    } = decoded;
     let gt = Arc::new(gt);
     let mask = Arc::new(mask);
 
     if let Some(pred) = pred {
         let (g, m) = (gt.clone(), mask.clone());
-        let evaluation =
-            state.on_cpu(move || eval::evaluate(&pred, &g, m.as_ref().as_ref(), &opts).map_err(Error::from)).await?;
-        return Ok(Json(EvaluateResponse::One(EvaluationResult { method: None, model: None, evaluation })));
+        let evaluation = state
+            .on_cpu(move || {
+                eval::evaluate(&pred, &g, m.as_ref().as_ref(), &opts).map_err(Error::from)
+            })
+            .await?;
+        return Ok(Json(EvaluateResponse::One(EvaluationResult {
+            method: None,
+            model: None,
+            evaluation,
+        })));
     }
 
     let image = Arc::new(image.expect("an image part was checked above"));
@@ -253,23 +311,41 @@ pub async fn evaluate(
     for method in methods {
         let depth_opts = DepthOptions {
             model: q.model.clone(),
-            enhance: EnhanceParams { method, ..EnhanceParams::default() },
+            enhance: EnhanceParams {
+                method,
+                ..EnhanceParams::default()
+            },
             size: OutputSize::Input,
             ..DepthOptions::default()
         };
         let p = services.predict_image(image.clone(), &depth_opts).await?;
         let convention: Convention = p.info.convention;
         model_name = p.info.model.clone();
-        let opts = EvalOptions { pred_convention: convention, ..opts };
+        let opts = EvalOptions {
+            pred_convention: convention,
+            ..opts
+        };
         let (g, m) = (gt.clone(), mask.clone());
         let map = p.map;
-        let evaluation =
-            state.on_cpu(move || eval::evaluate(&map, &g, m.as_ref().as_ref(), &opts).map_err(Error::from)).await?;
-        results.push(EvaluationResult { method: Some(method.name().to_owned()), model: Some(p.info.model), evaluation });
+        let evaluation = state
+            .on_cpu(move || {
+                eval::evaluate(&map, &g, m.as_ref().as_ref(), &opts).map_err(Error::from)
+            })
+            .await?;
+        results.push(EvaluationResult {
+            method: Some(method.name().to_owned()),
+            model: Some(p.info.model),
+            evaluation,
+        });
     }
     if compare {
-        Ok(Json(EvaluateResponse::Compare(Comparison { model: model_name, results })))
+        Ok(Json(EvaluateResponse::Compare(Comparison {
+            model: model_name,
+            results,
+        })))
     } else {
-        Ok(Json(EvaluateResponse::One(results.pop().expect("one method"))))
+        Ok(Json(EvaluateResponse::One(
+            results.pop().expect("one method"),
+        )))
     }
 }

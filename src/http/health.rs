@@ -40,7 +40,10 @@ pub struct Readiness {
     responses((status = 200, description = "The process is alive", body = Health))
 )]
 pub async fn healthz(State(state): State<AppState>) -> Json<Health> {
-    Json(Health { status: "ok".into(), uptime_s: state.uptime_s() })
+    Json(Health {
+        status: "ok".into(),
+        uptime_s: state.uptime_s(),
+    })
 }
 
 /// The reasons the service is not ready; empty when it is.
@@ -73,7 +76,15 @@ pub fn not_ready_reasons(state: &AppState) -> Vec<String> {
 pub async fn readyz(State(state): State<AppState>) -> Response {
     let reasons = not_ready_reasons(&state);
     let ready = reasons.is_empty();
-    let body = Readiness { ready, phase: state.phase(), reasons };
-    let status = if ready { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
+    let body = Readiness {
+        ready,
+        phase: state.phase(),
+        reasons,
+    };
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
     (status, Json(body)).into_response()
 }

@@ -12,12 +12,24 @@ use super::problem::ApiError;
 
 /// Raw-body media types accepted as an image. The format itself is sniffed from the bytes;
 /// `application/octet-stream` is accepted for clients that cannot label their upload.
-pub const IMAGE_TYPES: &[&str] = &["image/png", "image/jpeg", "image/tiff", "image/webp", "application/octet-stream"];
+pub const IMAGE_TYPES: &[&str] = &[
+    "image/png",
+    "image/jpeg",
+    "image/tiff",
+    "image/webp",
+    "application/octet-stream",
+];
 
 /// The media type of a `Content-Type` header, lower-cased, without parameters.
 pub fn media_type(headers: &HeaderMap) -> Option<String> {
     let v = headers.get(header::CONTENT_TYPE)?.to_str().ok()?;
-    Some(v.split(';').next().unwrap_or("").trim().to_ascii_lowercase())
+    Some(
+        v.split(';')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_ascii_lowercase(),
+    )
 }
 
 fn unsupported_type(got: Option<&str>) -> ApiError {
@@ -34,16 +46,26 @@ fn unsupported_type(got: Option<&str>) -> ApiError {
 /// An axum multipart/body rejection as a problem with the rejection's own status (400 for a
 /// malformed body, 413 over the body limit).
 fn rejection(status: axum::http::StatusCode, text: String) -> ApiError {
-    ApiError(super::problem::Problem::new(status, super::problem::code_for_status(status), text))
+    ApiError::from(super::problem::Problem::new(
+        status,
+        super::problem::code_for_status(status),
+        text,
+    ))
 }
 
 fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
-    rejection(e.status(), format!("malformed multipart body: {}", e.body_text()))
+    rejection(
+        e.status(),
+        format!("malformed multipart body: {}", e.body_text()),
+    )
 }
 
 /// Read every part of a multipart body whose name is in `allowed`; another name, a repeated
 /// name or a part without a name is a 400 (so a misspelt field is caught, not ignored).
-pub async fn multipart_parts(req: Request, allowed: &[&str]) -> Result<BTreeMap<String, Bytes>, ApiError> {
+pub async fn multipart_parts(
+    req: Request,
+    allowed: &[&str],
+) -> Result<BTreeMap<String, Bytes>, ApiError> {
     let mut mp = Multipart::from_request(req, &())
         .await
         .map_err(|e| rejection(e.status(), e.body_text()))?;
@@ -60,7 +82,9 @@ pub async fn multipart_parts(req: Request, allowed: &[&str]) -> Result<BTreeMap<
         }
         let data = field.bytes().await.map_err(multipart_error)?;
         if parts.insert(name.clone(), data).is_some() {
-            return Err(ApiError::bad_parameter(format!("multipart field '{name}' appears more than once")));
+            return Err(ApiError::bad_parameter(format!(
+                "multipart field '{name}' appears more than once"
+            )));
         }
     }
     Ok(parts)
@@ -77,10 +101,9 @@ impl<S: Send + Sync> FromRequest<S> for ImageUpload {
         match media.as_deref() {
             Some("multipart/form-data") => {
                 let mut parts = multipart_parts(req, &["image"]).await?;
-                parts
-                    .remove("image")
-                    .map(ImageUpload)
-                    .ok_or_else(|| ApiError::bad_parameter("the multipart body has no field named 'image'"))
+                parts.remove("image").map(ImageUpload).ok_or_else(|| {
+                    ApiError::bad_parameter("the multipart body has no field named 'image'")
+                })
             }
             Some(t) if IMAGE_TYPES.contains(&t) => {
                 let bytes = Bytes::from_request(req, &())
@@ -125,7 +148,11 @@ fn parse_accept(headers: &HeaderMap) -> Vec<Range> {
                 return None;
             }
             let q = it
-                .filter_map(|p| p.trim().strip_prefix("q=").and_then(|q| q.trim().parse::<f32>().ok()))
+                .filter_map(|p| {
+                    p.trim()
+                        .strip_prefix("q=")
+                        .and_then(|q| q.trim().parse::<f32>().ok())
+                })
                 .next()
                 .unwrap_or(1.0);
             Some(Range { ty, q })
@@ -175,7 +202,9 @@ where
     T: std::str::FromStr<Err = E>,
     E: Into<crate::error::Error>,
 {
-    value.map(|v| v.parse::<T>().map_err(|e| ApiError::from(e.into()))).transpose()
+    value
+        .map(|v| v.parse::<T>().map_err(|e| ApiError::from(e.into())))
+        .transpose()
 }
 
 #[cfg(test)]
@@ -194,9 +223,15 @@ mod tests {
         let offers = [("image/png", 1), ("image/jpeg", 2)];
         assert_eq!(negotiate(&HeaderMap::new(), &offers), 1);
         assert_eq!(negotiate(&accept("image/jpeg"), &offers), 2);
-        assert_eq!(negotiate(&accept("image/png;q=0.5, image/jpeg"), &offers), 2);
+        assert_eq!(
+            negotiate(&accept("image/png;q=0.5, image/jpeg"), &offers),
+            2
+        );
         assert_eq!(negotiate(&accept("image/*"), &offers), 1);
-        assert_eq!(negotiate(&accept("image/*;q=0.1, image/jpeg;q=0.9"), &offers), 2);
+        assert_eq!(
+            negotiate(&accept("image/*;q=0.1, image/jpeg;q=0.9"), &offers),
+            2
+        );
         assert_eq!(negotiate(&accept("text/html"), &offers), 1);
         assert_eq!(negotiate(&accept("image/jpeg;q=0, */*"), &offers), 1);
     }

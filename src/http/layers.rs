@@ -29,7 +29,9 @@ fn acceptable_id(v: &HeaderValue) -> Option<String> {
     let s = v.to_str().ok()?;
     let ok = !s.is_empty()
         && s.len() <= 128
-        && s.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.' | b':' | b'/' | b'+' | b'='));
+        && s.bytes().all(|b| {
+            b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.' | b':' | b'/' | b'+' | b'=')
+        });
     ok.then(|| s.to_owned())
 }
 
@@ -44,7 +46,8 @@ pub async fn request_id(mut req: Request, next: Next) -> Response {
     let value = HeaderValue::from_str(&id).unwrap_or_else(|_| HeaderValue::from_static("invalid"));
     req.headers_mut().insert(REQUEST_ID, value.clone());
     req.extensions_mut().insert(RequestId(id.clone()));
-    let span = tracing::info_span!("request", id = %id, method = %req.method(), path = %req.uri().path());
+    let span =
+        tracing::info_span!("request", id = %id, method = %req.method(), path = %req.uri().path());
     let start = Instant::now();
     async move {
         let mut res = next.run(req).await;
@@ -76,10 +79,18 @@ pub async fn problem_errors(req: Request, next: Next) -> Response {
     if !(status.is_client_error() || status.is_server_error()) {
         return res;
     }
-    let content_type = res.headers().get(header::CONTENT_TYPE).map(|v| v.as_bytes().to_ascii_lowercase());
-    let is_problem = content_type.as_deref().is_some_and(|v| v.starts_with(PROBLEM_JSON.as_bytes()));
+    let content_type = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .map(|v| v.as_bytes().to_ascii_lowercase());
+    let is_problem = content_type
+        .as_deref()
+        .is_some_and(|v| v.starts_with(PROBLEM_JSON.as_bytes()));
     // Deliberate JSON error bodies (the `/readyz` 503 with its reasons) pass unchanged.
-    if content_type.as_deref().is_some_and(|v| v.starts_with(b"application/json")) {
+    if content_type
+        .as_deref()
+        .is_some_and(|v| v.starts_with(b"application/json"))
+    {
         return res;
     }
     let (mut parts, body) = res.into_parts();
@@ -87,11 +98,19 @@ pub async fn problem_errors(req: Request, next: Next) -> Response {
     let mut problem = if is_problem {
         match serde_json::from_slice::<Problem>(&bytes) {
             Ok(p) => p,
-            Err(_) => Problem::new(status, code_for_status(status), String::from_utf8_lossy(&bytes).into_owned()),
+            Err(_) => Problem::new(
+                status,
+                code_for_status(status),
+                String::from_utf8_lossy(&bytes).into_owned(),
+            ),
         }
     } else {
         let text = String::from_utf8_lossy(&bytes).trim().to_owned();
-        Problem::new(status, code_for_status(status), default_detail(status, text))
+        Problem::new(
+            status,
+            code_for_status(status),
+            default_detail(status, text),
+        )
     };
     if problem.request_id.is_none() {
         problem.set_request_id(id);
@@ -113,10 +132,18 @@ fn default_detail(status: StatusCode, text: String) -> String {
     }
     match status {
         StatusCode::NOT_FOUND => "no such route; see /openapi.json for the API".into(),
-        StatusCode::METHOD_NOT_ALLOWED => "this route does not accept that method; see the Allow header".into(),
-        StatusCode::REQUEST_TIMEOUT => "the request took longer than the server's request time limit".into(),
-        StatusCode::GATEWAY_TIMEOUT => "the request took longer than the server's request time limit".into(),
-        StatusCode::PAYLOAD_TOO_LARGE => "the request body is larger than the server's limit (--max-body-bytes)".into(),
+        StatusCode::METHOD_NOT_ALLOWED => {
+            "this route does not accept that method; see the Allow header".into()
+        }
+        StatusCode::REQUEST_TIMEOUT => {
+            "the request took longer than the server's request time limit".into()
+        }
+        StatusCode::GATEWAY_TIMEOUT => {
+            "the request took longer than the server's request time limit".into()
+        }
+        StatusCode::PAYLOAD_TOO_LARGE => {
+            "the request body is larger than the server's limit (--max-body-bytes)".into()
+        }
         other => other.canonical_reason().unwrap_or("error").into(),
     }
 }
@@ -128,15 +155,29 @@ pub fn panic_response(err: Box<dyn Any + Send + 'static>) -> Response<Body> {
         .map(String::as_str)
         .or_else(|| err.downcast_ref::<&str>().copied())
         .unwrap_or("(non-string panic payload)");
-    tracing::error!(panic = msg, "request handler panicked; the server keeps running");
-    Problem::from_kind(ErrorKind::Internal, "internal error while handling the request").into_response()
+    tracing::error!(
+        panic = msg,
+        "request handler panicked; the server keeps running"
+    );
+    Problem::from_kind(
+        ErrorKind::Internal,
+        "internal error while handling the request",
+    )
+    .into_response()
 }
 
 /// Work endpoints answer 503 + Retry-After at once while draining.
-pub async fn refuse_while_draining(State(state): State<AppState>, req: Request, next: Next) -> Response {
+pub async fn refuse_while_draining(
+    State(state): State<AppState>,
+    req: Request,
+    next: Next,
+) -> Response {
     if state.is_draining() {
-        return Problem::from_kind(ErrorKind::Overloaded, "the service is shutting down; retry on another instance")
-            .into_response();
+        return Problem::from_kind(
+            ErrorKind::Overloaded,
+            "the service is shutting down; retry on another instance",
+        )
+        .into_response();
     }
     next.run(req).await
 }
@@ -147,7 +188,10 @@ mod tests {
 
     #[test]
     fn request_ids_are_kept_only_when_safe() {
-        assert_eq!(acceptable_id(&HeaderValue::from_static("abc-123_x.y")).as_deref(), Some("abc-123_x.y"));
+        assert_eq!(
+            acceptable_id(&HeaderValue::from_static("abc-123_x.y")).as_deref(),
+            Some("abc-123_x.y")
+        );
         assert_eq!(acceptable_id(&HeaderValue::from_static("has space")), None);
         assert_eq!(acceptable_id(&HeaderValue::from_static("")), None);
         let long = "a".repeat(129);

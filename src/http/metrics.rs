@@ -23,7 +23,8 @@ pub const IN_FLIGHT: &str = "aquadepth_http_requests_in_flight";
 
 /// Latency buckets (seconds): 1 ms … 30 s, dense where frames are served.
 const SECONDS_BUCKETS: &[f64] = &[
-    0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.075, 0.1, 0.15, 0.25, 0.5, 0.75, 1.0, 2.5, 5.0, 10.0, 30.0,
+    0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.075, 0.1, 0.15, 0.25, 0.5, 0.75, 1.0, 2.5, 5.0,
+    10.0, 30.0,
 ];
 const BATCH_BUCKETS: &[f64] = &[1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
 
@@ -66,14 +67,32 @@ pub fn install() -> PrometheusHandle {
 }
 
 fn describe() {
-    metrics::describe_counter!(REQUESTS_TOTAL, "HTTP requests answered, by endpoint, method and status");
-    metrics::describe_histogram!(REQUEST_SECONDS, metrics::Unit::Seconds, "HTTP request latency");
+    metrics::describe_counter!(
+        REQUESTS_TOTAL,
+        "HTTP requests answered, by endpoint, method and status"
+    );
+    metrics::describe_histogram!(
+        REQUEST_SECONDS,
+        metrics::Unit::Seconds,
+        "HTTP request latency"
+    );
     metrics::describe_gauge!(IN_FLIGHT, "HTTP requests being handled");
     metrics::describe_gauge!("aquadepth_queue_depth", "Jobs waiting in a pool's queue");
-    metrics::describe_histogram!("aquadepth_queue_wait_seconds", metrics::Unit::Seconds, "Time a job waited in a queue");
-    metrics::describe_histogram!("aquadepth_inference_seconds", metrics::Unit::Seconds, "ONNX Runtime run time per batch");
+    metrics::describe_histogram!(
+        "aquadepth_queue_wait_seconds",
+        metrics::Unit::Seconds,
+        "Time a job waited in a queue"
+    );
+    metrics::describe_histogram!(
+        "aquadepth_inference_seconds",
+        metrics::Unit::Seconds,
+        "ONNX Runtime run time per batch"
+    );
     metrics::describe_histogram!("aquadepth_batch_size", "Jobs per inference run");
-    metrics::describe_counter!("aquadepth_rejections_total", "Jobs refused or dropped, by pool and reason");
+    metrics::describe_counter!(
+        "aquadepth_rejections_total",
+        "Jobs refused or dropped, by pool and reason"
+    );
 }
 
 /// Middleware: count every response and time it. The endpoint label is the matched route
@@ -93,7 +112,8 @@ pub async fn track(req: Request, next: Next) -> Response {
     let status = res.status().as_u16().to_string();
     metrics::counter!(REQUESTS_TOTAL, "endpoint" => endpoint.clone(), "method" => method.clone(), "status" => status)
         .increment(1);
-    metrics::histogram!(REQUEST_SECONDS, "endpoint" => endpoint, "method" => method).record(start.elapsed().as_secs_f64());
+    metrics::histogram!(REQUEST_SECONDS, "endpoint" => endpoint, "method" => method)
+        .record(start.elapsed().as_secs_f64());
     res
 }
 
@@ -113,6 +133,12 @@ pub async fn track(req: Request, next: Next) -> Response {
 )]
 pub async fn metrics_handler(State(state): State<AppState>) -> Response {
     let body = state.metrics().render();
-    ([(header::CONTENT_TYPE, HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"))], body)
+    (
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
+        )],
+        body,
+    )
         .into_response()
 }

@@ -64,7 +64,10 @@ pub fn routes(state: &AppState) -> Router<AppState> {
         .route("/enhance", post(enhance::enhance))
         .route("/depth", post(depth::depth))
         .route("/evaluate", post(evaluate::evaluate))
-        .route_layer(from_fn_with_state(state.clone(), layers::refuse_while_draining));
+        .route_layer(from_fn_with_state(
+            state.clone(),
+            layers::refuse_while_draining,
+        ));
     work.route("/healthz", get(health::healthz))
         .route("/models", get(models::models))
         .route("/readyz", get(health::readyz))
@@ -76,7 +79,8 @@ pub fn routes(state: &AppState) -> Router<AppState> {
 /// Wrap routes in the service's middleware and bind the state.
 pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
     let cfg = state.config();
-    let request_time = Duration::from_millis(cfg.queue_timeout_ms).saturating_add(REQUEST_TIME_HEADROOM);
+    let request_time =
+        Duration::from_millis(cfg.queue_timeout_ms).saturating_add(REQUEST_TIME_HEADROOM);
     let max_body = cfg.max_body_bytes;
     // `Router::layer` wraps each route after matching, so the last layer added runs first.
     routes
@@ -84,7 +88,10 @@ pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
         .layer(DefaultBodyLimit::max(max_body))
         .layer(RequestBodyLimitLayer::new(max_body))
         .layer(from_fn_with_state(state.clone(), auth::require_key))
-        .layer(TimeoutLayer::with_status_code(StatusCode::GATEWAY_TIMEOUT, request_time))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::GATEWAY_TIMEOUT,
+            request_time,
+        ))
         .layer(CatchPanicLayer::custom(layers::panic_response))
         .layer(from_fn(layers::problem_errors))
         .layer(from_fn(metrics::track))
@@ -115,9 +122,12 @@ pub async fn serve_router(
         tracing::info!("draining: /readyz answers 503, in-flight requests are finishing");
         let _ = began_tx.send(Instant::now());
     };
-    let server = axum::serve(listener, router.into_make_service_with_connect_info::<SocketAddr>())
-        .with_graceful_shutdown(signal)
-        .into_future();
+    let server = axum::serve(
+        listener,
+        router.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(signal)
+    .into_future();
     let deadline = async move {
         match began_rx.await {
             Ok(_) => tokio::time::sleep(grace).await,

@@ -68,8 +68,13 @@ pub async fn models(State(state): State<AppState>) -> Json<ModelList> {
         workers: Some(sizing.workers),
         queue_capacity: Some(cfg.queue_capacity),
         manifest: None,
-        details: Some(serde_json::json!({ "pool": state.services().cpu().name(), "value_range": [0.0, crate::depth::prior::VALUE_MAX] })),
+        details: Some(
+            serde_json::json!({ "pool": state.services().cpu().name(), "value_range": [0.0, crate::depth::prior::VALUE_MAX] }),
+        ),
     }];
     models.extend(state.onnx_models());
-    Json(ModelList { default_model: state.services().default_model().to_owned(), models })
+    Json(ModelList {
+        default_model: state.services().default_model().to_owned(),
+        models,
+    })
 }

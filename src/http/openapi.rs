@@ -91,14 +91,22 @@ fn error_statuses(path: &str) -> &'static [u16] {
 
 fn error_description(status: u16) -> &'static str {
     match status {
-        400 => "Bad parameter (unknown method, format, align…, out-of-range value) or malformed multipart",
-        401 => "Missing or invalid API key (only when keys are configured); carries `WWW-Authenticate: Bearer`",
+        400 => {
+            "Bad parameter (unknown method, format, align…, out-of-range value) or malformed multipart"
+        }
+        401 => {
+            "Missing or invalid API key (only when keys are configured); carries `WWW-Authenticate: Bearer`"
+        }
         404 => "Unknown model",
         413 => "Request body over the limit (`--max-body-bytes`)",
         415 => "Not a supported image or depth file (or an unsupported `Content-Type`)",
-        422 => "Decodable but unusable: over the pixel limit, mismatched sizes, no valid ground-truth pixel, degenerate fit",
+        422 => {
+            "Decodable but unusable: over the pixel limit, mismatched sizes, no valid ground-truth pixel, degenerate fit"
+        }
         500 => "Internal fault (the process stays up)",
-        503 => "A queue is full or the service is draining (with `Retry-After`), or the model is unavailable",
+        503 => {
+            "A queue is full or the service is draining (with `Retry-After`), or the model is unavailable"
+        }
         504 => "The request waited longer than the queue timeout (`--queue-timeout-ms`)",
         _ => "Error",
     }
@@ -128,24 +136,36 @@ impl Modify for CommonResponses {
         for status in [400u16, 401, 404, 413, 415, 422, 500, 503, 504] {
             let mut response = ResponseBuilder::new()
                 .description(error_description(status))
-                .content(PROBLEM_JSON, ContentBuilder::new().schema(Some(Ref::from_schema_name("Problem"))).build())
+                .content(
+                    PROBLEM_JSON,
+                    ContentBuilder::new()
+                        .schema(Some(Ref::from_schema_name("Problem")))
+                        .build(),
+                )
                 .header("x-request-id", request_id());
             if status == 503 {
                 response = response.header(
                     "Retry-After",
                     HeaderBuilder::new()
                         .schema(ObjectBuilder::new().schema_type(Type::Integer).build())
-                        .description(Some("Seconds to wait before retrying (queue full or draining)"))
+                        .description(Some(
+                            "Seconds to wait before retrying (queue full or draining)",
+                        ))
                         .build(),
                 );
             }
             if status == 401 {
                 response = response.header(
                     "WWW-Authenticate",
-                    HeaderBuilder::new().schema(string()).description(Some("`Bearer realm=\"aquadepth\"`")).build(),
+                    HeaderBuilder::new()
+                        .schema(string())
+                        .description(Some("`Bearer realm=\"aquadepth\"`"))
+                        .build(),
                 );
             }
-            components.responses.insert(format!("E{status}"), RefOr::T(response.build()));
+            components
+                .responses
+                .insert(format!("E{status}"), RefOr::T(response.build()));
         }
         for (path, item) in doc.paths.paths.iter_mut() {
             let ops = [&mut item.get, &mut item.post];
@@ -154,15 +174,22 @@ impl Modify for CommonResponses {
                     op.responses
                         .responses
                         .entry(status.to_string())
-                        .or_insert_with(|| RefOr::Ref(Ref::new(format!("#/components/responses/E{status}"))));
+                        .or_insert_with(|| {
+                            RefOr::Ref(Ref::new(format!("#/components/responses/E{status}")))
+                        });
                 }
                 for response in op.responses.responses.values_mut() {
                     if let RefOr::T(r) = response {
-                        r.headers.entry("x-request-id".into()).or_insert_with(request_id);
+                        r.headers
+                            .entry("x-request-id".into())
+                            .or_insert_with(request_id);
                     }
                 }
                 if op.security.is_none() {
-                    op.security = Some(vec![SecurityRequirement::new::<_, [&str; 0], &str>(SECURITY_SCHEME, [])]);
+                    op.security = Some(vec![SecurityRequirement::new::<_, [&str; 0], &str>(
+                        SECURITY_SCHEME,
+                        [],
+                    )]);
                 }
             }
         }
@@ -172,7 +199,9 @@ impl Modify for CommonResponses {
 /// The document as served at `/openapi.json` and committed as `openapi/openapi.json`:
 /// pretty-printed, with a trailing newline.
 pub fn document_json() -> String {
-    let mut text = ApiDoc::openapi().to_pretty_json().expect("the OpenAPI document serialises");
+    let mut text = ApiDoc::openapi()
+        .to_pretty_json()
+        .expect("the OpenAPI document serialises");
     text.push('\n');
     text
 }
@@ -189,7 +218,11 @@ pub async fn openapi_json() -> axum::response::Response {
     use axum::response::IntoResponse;
     static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
     let body = DOC.get_or_init(document_json).clone();
-    ([(axum::http::header::CONTENT_TYPE, "application/json")], body).into_response()
+    (
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        body,
+    )
+        .into_response()
 }
 
 /// `GET /docs` (documentation only: the Swagger UI router serves it).

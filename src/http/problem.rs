@@ -118,12 +118,17 @@ impl Problem {
         let body = serde_json::to_vec(&self).unwrap_or_else(|_| b"{}".to_vec());
         let mut res = Response::new(Body::from(body));
         *res.status_mut() = status;
-        res.headers_mut().insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        res.headers_mut()
+            .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         if retry {
-            res.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
+            res.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
         }
         if status == StatusCode::UNAUTHORIZED {
-            res.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer realm=\"aquadepth\""));
+            res.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"aquadepth\""),
+            );
         }
         res
     }
@@ -136,36 +141,37 @@ impl IntoResponse for Problem {
 }
 
 /// Handlers return `Result<_, ApiError>`: any crate error becomes a problem response.
+/// (Boxed: keeps `Result`s small on the happy path.)
 #[derive(Debug)]
-pub struct ApiError(pub Problem);
+pub struct ApiError(pub Box<Problem>);
 
 impl From<Error> for ApiError {
     fn from(e: Error) -> Self {
-        ApiError(Problem::from_kind(e.kind, e.detail))
+        ApiError(Box::new(Problem::from_kind(e.kind, e.detail)))
     }
 }
 
 impl From<Problem> for ApiError {
     fn from(p: Problem) -> Self {
-        ApiError(p)
+        ApiError(Box::new(p))
     }
 }
 
 impl ApiError {
     pub fn bad_parameter(detail: impl Into<String>) -> Self {
-        ApiError(Problem::from_kind(ErrorKind::BadParameter, detail))
+        ApiError(Box::new(Problem::from_kind(ErrorKind::BadParameter, detail)))
     }
     pub fn unsupported_media(detail: impl Into<String>) -> Self {
-        ApiError(Problem::from_kind(ErrorKind::UnsupportedMedia, detail))
+        ApiError(Box::new(Problem::from_kind(ErrorKind::UnsupportedMedia, detail)))
     }
     pub fn kind(kind: ErrorKind, detail: impl Into<String>) -> Self {
-        ApiError(Problem::from_kind(kind, detail))
+        ApiError(Box::new(Problem::from_kind(kind, detail)))
     }
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        self.0.into_response()
+        (*self.0).into_response()
     }
 }
 
@@ -190,7 +196,14 @@ mod tests {
         for (kind, status, code) in cases {
             assert_eq!(status_of(kind).as_u16(), status, "{kind:?}");
             assert_eq!(code_of(kind), code);
-            assert_eq!(code_for_status(status_of(kind)), if kind == ErrorKind::Unavailable { "overloaded" } else { code });
+            assert_eq!(
+                code_for_status(status_of(kind)),
+                if kind == ErrorKind::Unavailable {
+                    "overloaded"
+                } else {
+                    code
+                }
+            );
         }
     }
 

@@ -59,7 +59,12 @@ pub struct AppState {
 impl AppState {
     /// State for a server with these settings. Starts in [`Phase::Starting`]; call
     /// [`AppState::set_phase`] with `Ready` once models are loaded.
-    pub fn new(services: Services, config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+    pub fn new(
+        services: Services,
+        config: ServeConfig,
+        keys: Option<ApiKeys>,
+        metrics: PrometheusHandle,
+    ) -> AppState {
         AppState {
             inner: Arc::new(Inner {
                 services,
@@ -77,8 +82,15 @@ impl AppState {
     /// `queue_capacity`, the decoder limits, the queue timeout and the default model.
     pub fn services_for(config: &ServeConfig) -> Services {
         let sizing = config.resolved();
-        let cpu = std::sync::Arc::new(crate::pipeline::CpuPool::new("cpu", sizing.workers, config.queue_capacity));
-        let limits = crate::codec::DecodeLimits { max_pixels: config.max_pixels, ..Default::default() };
+        let cpu = std::sync::Arc::new(crate::pipeline::CpuPool::new(
+            "cpu",
+            sizing.workers,
+            config.queue_capacity,
+        ));
+        let limits = crate::codec::DecodeLimits {
+            max_pixels: config.max_pixels,
+            ..Default::default()
+        };
         Services::new(
             cpu,
             limits,
@@ -88,7 +100,11 @@ impl AppState {
     }
 
     /// State built from a configuration alone (what `aquadepth serve` and the tests use).
-    pub fn from_config(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+    pub fn from_config(
+        config: ServeConfig,
+        keys: Option<ApiKeys>,
+        metrics: PrometheusHandle,
+    ) -> AppState {
         let services = AppState::services_for(&config);
         AppState::new(services, config, keys, metrics)
     }
@@ -99,8 +115,12 @@ impl AppState {
 
     /// Run blocking work on the pipeline's CPU pool under the queue timeout (for the few
     /// steps the pipeline has no operation for: `/evaluate`'s file decoding and scoring).
-    pub async fn on_cpu<T: Send + 'static>(&self, f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
-        let deadline = Instant::now() + std::time::Duration::from_millis(self.inner.config.queue_timeout_ms);
+    pub async fn on_cpu<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> Result<T> + Send + 'static,
+    ) -> Result<T> {
+        let deadline =
+            Instant::now() + std::time::Duration::from_millis(self.inner.config.queue_timeout_ms);
         let value: Result<T, Error> = self.inner.services.cpu().run(deadline, f).await?;
         value
     }
@@ -119,9 +139,12 @@ impl AppState {
 
     /// Draining is final: once set, no later call leaves it.
     pub fn set_phase(&self, phase: Phase) {
-        let _ = self.inner.phase.fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
-            (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
-        });
+        let _ = self
+            .inner
+            .phase
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
+                (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
+            });
     }
 
     pub fn is_draining(&self) -> bool {

@@ -40,9 +40,15 @@ impl Server {
     }
 
     /// Start with extra routes (e.g. one that panics) added under the same middleware.
-    pub async fn start_with(flags: &[&str], extra: impl FnOnce(Router<AppState>) -> Router<AppState>) -> Server {
+    pub async fn start_with(
+        flags: &[&str],
+        extra: impl FnOnce(Router<AppState>) -> Router<AppState>,
+    ) -> Server {
         let cfg = config(flags);
-        let keys = cfg.api_keys_file.as_ref().map(|p| http::auth::ApiKeys::load(p).expect("keys file"));
+        let keys = cfg
+            .api_keys_file
+            .as_ref()
+            .map(|p| http::auth::ApiKeys::load(p).expect("keys file"));
         let state = AppState::from_config(cfg, keys, http::metrics::install());
         state.set_phase(Phase::Ready);
         let router = http::with_middleware(extra(http::routes(&state)), state.clone());
@@ -50,9 +56,15 @@ impl Server {
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let grace = std::time::Duration::from_secs(state.config().shutdown_grace_s);
-        let task = tokio::spawn(http::serve_router(listener, router, state.clone(), grace, async move {
-            let _ = rx.await;
-        }));
+        let task = tokio::spawn(http::serve_router(
+            listener,
+            router,
+            state.clone(),
+            grace,
+            async move {
+                let _ = rx.await;
+            },
+        ));
         Server {
             addr,
             base: format!("http://{addr}"),
@@ -83,7 +95,11 @@ impl Server {
 pub fn scene_depth(x: u32, y: u32, w: u32, h: u32) -> f32 {
     let fx = x as f32 / w.max(1) as f32;
     let fy = y as f32 / h.max(1) as f32;
-    if (0.35..0.65).contains(&fx) && (0.4..0.8).contains(&fy) { 1.5 } else { 1.0 + 6.0 * (1.0 - fy) }
+    if (0.35..0.65).contains(&fx) && (0.4..0.8).contains(&fy) {
+        1.5
+    } else {
+        1.0 + 6.0 * (1.0 - fy)
+    }
 }
 
 /// The scene rendered through water with a blue-green cast.
@@ -93,11 +109,16 @@ pub fn scene(w: u32, h: u32) -> RgbImage {
     RgbImage::from_fn(w, h, |x, y| {
         let z = scene_depth(x, y, w, h);
         let checker = ((x / 6 + y / 6) % 2) as f32;
-        let albedo = [0.35 + 0.4 * checker, 0.3 + 0.35 * checker, 0.25 + 0.3 * checker];
+        let albedo = [
+            0.35 + 0.4 * checker,
+            0.3 + 0.35 * checker,
+            0.25 + 0.3 * checker,
+        ];
         let mut px = [0u8; 3];
         for c in 0..3 {
             let t = (-beta[c] * z).exp();
-            px[c] = ((albedo[c] * t + backscatter[c] * (1.0 - t)).clamp(0.0, 1.0) * 255.0).round() as u8;
+            px[c] = ((albedo[c] * t + backscatter[c] * (1.0 - t)).clamp(0.0, 1.0) * 255.0).round()
+                as u8;
         }
         image::Rgb(px)
     })
@@ -117,8 +138,9 @@ pub fn jpeg(img: &RgbImage) -> Vec<u8> {
 
 /// The scene's ground truth as a 16-bit PNG in millimetres (`gt_scale` = 0.001).
 pub fn gt_png16_mm(w: u32, h: u32) -> Vec<u8> {
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_fn(w, h, |x, y| Luma([(scene_depth(x, y, w, h) * 1000.0).round() as u16]));
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_fn(w, h, |x, y| {
+        Luma([(scene_depth(x, y, w, h) * 1000.0).round() as u16])
+    });
     let mut out = Cursor::new(Vec::new());
     img.write_to(&mut out, image::ImageFormat::Png).unwrap();
     out.into_inner()
@@ -165,10 +187,15 @@ pub fn parse_npy_f32(bytes: &[u8]) -> (usize, usize, Vec<f32>) {
     assert!(header.contains("'fortran_order': False"), "{header}");
     let shape = &header[header.find("'shape': (").unwrap() + 10..];
     let shape = &shape[..shape.find(')').unwrap()];
-    let dims: Vec<usize> = shape.split(',').filter_map(|s| s.trim().parse().ok()).collect();
+    let dims: Vec<usize> = shape
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
     assert_eq!(dims.len(), 2, "{header}");
-    let data: Vec<f32> =
-        bytes[10 + hlen..].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let data: Vec<f32> = bytes[10 + hlen..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
     assert_eq!(data.len(), dims[0] * dims[1]);
     (dims[0], dims[1], data)
 }
@@ -191,7 +218,11 @@ fn crc32(data: &[u8]) -> u32 {
     for &b in data {
         crc ^= b as u32;
         for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
         }
     }
     !crc
@@ -201,16 +232,30 @@ fn crc32(data: &[u8]) -> u32 {
 pub async fn problem(res: reqwest::Response, status: u16) -> serde_json::Value {
     assert_eq!(res.status().as_u16(), status, "status");
     assert_eq!(
-        res.headers().get("content-type").and_then(|v| v.to_str().ok()),
+        res.headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok()),
         Some("application/problem+json"),
         "content type of a {status}"
     );
-    let id = res.headers().get("x-request-id").expect("x-request-id on errors").to_str().unwrap().to_owned();
+    let id = res
+        .headers()
+        .get("x-request-id")
+        .expect("x-request-id on errors")
+        .to_str()
+        .unwrap()
+        .to_owned();
     let body: serde_json::Value = res.json().await.unwrap();
     assert_eq!(body["status"], status, "{body}");
     assert_eq!(body["type"], "about:blank", "{body}");
-    assert!(body["title"].as_str().is_some_and(|s| !s.is_empty()), "{body}");
-    assert!(body["detail"].as_str().is_some_and(|s| !s.is_empty()), "{body}");
+    assert!(
+        body["title"].as_str().is_some_and(|s| !s.is_empty()),
+        "{body}"
+    );
+    assert!(
+        body["detail"].as_str().is_some_and(|s| !s.is_empty()),
+        "{body}"
+    );
     assert_eq!(body["request_id"], id.as_str(), "{body}");
     body
 }

@@ -1,0 +1,119 @@
+//! Back-pressure: a full queue answers 503 + Retry-After at once, a request that waited past
+//! the queue timeout 504; the server keeps serving afterwards.
+
+mod http_support;
+
+use http_support::{Server, png, problem, scene};
+
+async fn enhance(s: &Server, body: Vec<u8>) -> reqwest::Response {
+    s.client
+        .post(s.url("/enhance"))
+        .header("content-type", "image/png")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
+    let s = std::sync::Arc::new(Server::start(&["--workers", "1", "--queue-capacity", "1"]).await);
+    let body = png(&scene(640, 480));
+    let burst: Vec<_> = (0..12)
+        .map(|_| {
+            let (s, body) = (s.clone(), body.clone());
+            tokio::spawn(async move { enhance(&s, body).await })
+        })
+        .collect();
+    let (mut ok, mut full) = (0, 0);
+    for r in burst {
+        let res = r.await.unwrap();
+        match res.status().as_u16() {
+            200 => {
+                ok += 1;
+                assert_eq!(
+                    image::load_from_memory(&res.bytes().await.unwrap())
+                        .unwrap()
+                        .width(),
+                    640
+                );
+            }
+            503 => {
+                full += 1;
+                assert_eq!(res.headers()["retry-after"], "1");
+                let body = problem(res, 503).await;
+                assert_eq!(body["code"], "overloaded");
+            }
+            other => panic!("unexpected status {other}: {:?}", res.text().await),
+        }
+    }
+    assert!(
+        ok >= 1,
+        "some requests are served ({ok} ok, {full} rejected)"
+    );
+    assert!(
+        full >= 1,
+        "a burst of 12 on 1 worker + 1 slot rejects some ({ok} ok)"
+    );
+    // Afterwards the server serves normally.
+    let res = enhance(&s, png(&scene(32, 32))).await;
+    assert_eq!(res.status(), 200);
+    let metrics = s
+        .client
+        .get(s.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains("endpoint=\"/enhance\",method=\"POST\",status=\"503\""),
+        "{metrics}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn waiting_past_the_queue_timeout_is_504() {
+    let s = std::sync::Arc::new(
+        Server::start(&[
+            "--workers",
+            "1",
+            "--queue-capacity",
+            "16",
+            "--queue-timeout-ms",
+            "40",
+        ])
+        .await,
+    );
+    let body = png(&scene(640, 480));
+    let burst: Vec<_> = (0..6)
+        .map(|_| {
+            let (s, body) = (s.clone(), body.clone());
+            tokio::spawn(async move { enhance(&s, body).await })
+        })
+        .collect();
+    let (mut ok, mut late) = (0, 0);
+    for r in burst {
+        let res = r.await.unwrap();
+        match res.status().as_u16() {
+            200 => ok += 1,
+            504 => {
+                late += 1;
+                let body = problem(res, 504).await;
+                assert_eq!(body["code"], "timeout");
+            }
+            other => panic!("unexpected status {other}: {:?}", res.text().await),
+        }
+    }
+    assert!(
+        late >= 1,
+        "jobs queued behind ~100 ms of work wait past 40 ms ({ok} ok)"
+    );
+    let res = enhance(&s, png(&scene(32, 32))).await;
+    assert_eq!(
+        res.status(),
+        200,
+        "an idle server still serves within the timeout"
+    );
+}
