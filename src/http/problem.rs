@@ -159,10 +159,16 @@ impl From<Problem> for ApiError {
 
 impl ApiError {
     pub fn bad_parameter(detail: impl Into<String>) -> Self {
-        ApiError(Box::new(Problem::from_kind(ErrorKind::BadParameter, detail)))
+        ApiError(Box::new(Problem::from_kind(
+            ErrorKind::BadParameter,
+            detail,
+        )))
     }
     pub fn unsupported_media(detail: impl Into<String>) -> Self {
-        ApiError(Box::new(Problem::from_kind(ErrorKind::UnsupportedMedia, detail)))
+        ApiError(Box::new(Problem::from_kind(
+            ErrorKind::UnsupportedMedia,
+            detail,
+        )))
     }
     pub fn kind(kind: ErrorKind, detail: impl Into<String>) -> Self {
         ApiError(Box::new(Problem::from_kind(kind, detail)))
