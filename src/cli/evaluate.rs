@@ -226,7 +226,10 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         .workers
         .unwrap_or_else(crate::config::available_cores)
         .max(1);
-    let services = Services::local(workers);
+    // (Adapted by `http` to the pipeline's new `Services::local` signature so the merged
+    // tree builds; `eval` owns this file.)
+    let services = Services::local(workers, &[], crate::engine::PoolConfig::default())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()

@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use crate::config::{LogFormat, ServeConfig};
-use crate::http::{self, AppState, Phase, auth::ApiKeys};
+use crate::http::{self, AppState, auth::ApiKeys};
+use crate::pipeline::Services;
 
 /// Logs go to stderr; `RUST_LOG` overrides the default `info` filter.
 fn init_logging(format: LogFormat) {
@@ -40,32 +41,72 @@ pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
         .thread_name("aquadepth-http")
         .build()
         .context("cannot start the tokio runtime")?;
-    runtime.block_on(async move {
+    let grace = Duration::from_secs(cfg.shutdown_grace_s);
+    let result = runtime.block_on(async move {
         let metrics = http::metrics::install();
-        let grace = Duration::from_secs(cfg.shutdown_grace_s);
         let listener = tokio::net::TcpListener::bind(cfg.addr)
             .await
             .with_context(|| format!("cannot listen on {}", cfg.addr))?;
         let addr = listener.local_addr()?;
         if let Some(keys) = &keys {
-            tracing::info!(
-                keys = keys.len(),
-                "API keys required (except /healthz and /readyz)"
-            );
+            tracing::info!(keys = keys.len(), "API keys required (except /healthz and /readyz)");
         }
-        let state = AppState::from_config(cfg, keys, metrics);
-        state.set_phase(Phase::Ready);
+        let state = AppState::new(cfg, keys, metrics);
         eprintln!("listening on {addr}");
-        tracing::info!(%addr, "listening");
-        http::serve(listener, state, http::shutdown::signal())
-            .await
-            .context("server error")?;
-        let _ = (grace, Instant::now());
-        tracing::info!("stopped");
+        tracing::info!(%addr, "listening; /readyz answers 503 until the models are loaded");
+
+        // Models load (and warm up) off the reactor while the server already answers probes.
+        // A fatal configuration error (e.g. an unknown --default-model) stops the server.
+        let (fatal_tx, fatal_rx) = tokio::sync::oneshot::channel::<String>();
+        let loader = {
+            let state = state.clone();
+            tokio::task::spawn_blocking(move || {
+                let t = Instant::now();
+                match Services::from_config(state.config()) {
+                    Ok(services) => {
+                        for m in services.models().list() {
+                            match &m.error {
+                                None => tracing::info!(model = %m.name, source = %m.source, "model ready"),
+                                Some(e) => tracing::warn!(model = %m.name, source = %m.source, error = %e, required = m.required, "model could not be loaded"),
+                            }
+                        }
+                        state.install(services);
+                        tracing::info!(load_ms = t.elapsed().as_millis() as u64, "ready");
+                    }
+                    Err(e) => {
+                        let _ = fatal_tx.send(e.to_string());
+                    }
+                }
+            })
+        };
+        let fatal = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
+        let shutdown = {
+            let fatal = fatal.clone();
+            async move {
+                tokio::select! {
+                    () = http::shutdown::signal() => {}
+                    Ok(msg) = fatal_rx => {
+                        tracing::error!(error = %msg, "cannot start");
+                        *fatal.lock().unwrap() = Some(msg);
+                    }
+                }
+            }
+        };
+        http::serve(listener, state.clone(), shutdown).await.context("server error")?;
+        let _ = loader.await;
+        if let Some(msg) = fatal.lock().unwrap().take() {
+            anyhow::bail!("{msg}");
+        }
+        // Requests are done (or the grace period is over): let the pools finish what they hold.
+        let drained = tokio::task::spawn_blocking(move || state.drain_pools(grace)).await.unwrap_or(false);
+        if drained {
+            tracing::info!("stopped");
+        } else {
+            tracing::warn!("stopped with pool work unfinished after the grace period");
+        }
         anyhow::Ok(())
-    })?;
-    // Blocking pool threads that are still busy past the grace period must not keep the
-    // process alive.
+    });
+    // Blocking threads still busy past the grace period must not keep the process alive.
     runtime.shutdown_timeout(Duration::from_millis(200));
-    Ok(())
+    result
 }

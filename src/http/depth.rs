@@ -184,7 +184,7 @@ pub async fn depth(
 ) -> Result<Response, ApiError> {
     let opts = options_of(&q)?;
     let format = depth_format(q.format.as_deref(), &headers)?;
-    let out = state.services().depth(bytes, &opts, format).await?;
+    let out = state.services()?.depth(bytes, &opts, format).await?;
     let info = &out.info;
     let mut res = out.bytes.into_response();
     let h = res.headers_mut();

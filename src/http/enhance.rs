@@ -142,7 +142,7 @@ pub async fn enhance(
 ) -> Result<Response, ApiError> {
     let params = params_of(&q)?;
     let format = image_format(q.format.as_deref(), &headers)?;
-    let out = state.services().enhance(bytes, params, format).await?;
+    let out = state.services()?.enhance(bytes, params, format).await?;
     let mut res = out.bytes.into_response();
     let h = res.headers_mut();
     h.insert(

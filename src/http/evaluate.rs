@@ -276,7 +276,7 @@ pub async fn evaluate(
     };
     let compare = q.compare.is_some();
 
-    let services = state.services().clone();
+    let services = state.services()?.clone();
     let limits = *services.limits();
     let decoded = state
         .on_cpu(move || decode_all(parts, limits, gt_scale, pred_scale))

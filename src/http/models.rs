@@ -1,10 +1,13 @@
 //! `GET /models`: the models this server can run, their status and pool sizes.
 
 use axum::Json;
+
+use super::problem::ApiError;
 use axum::extract::State;
 use serde::Serialize;
 
 use super::state::AppState;
+use crate::engine::ModelInfo as EngineModel;
 use crate::pipeline::PRIOR;
 
 /// One model.
@@ -54,27 +57,49 @@ pub struct ModelList {
     summary = "Loaded models",
     description = "Every model: the native `prior` (always ready) and each configured ONNX model with its manifest, \
         status (a model that failed to load says why), pool size and queue capacity.",
-    responses((status = 200, description = "The models", body = ModelList))
+    responses(
+        (status = 200, description = "The models", body = ModelList),
+        (status = 503, description = "Still starting: models are loading", body = super::problem::Problem, content_type = "application/problem+json"),
+    )
 )]
-pub async fn models(State(state): State<AppState>) -> Json<ModelList> {
-    let cfg = state.config();
-    let sizing = cfg.resolved();
+pub async fn models(State(state): State<AppState>) -> Result<Json<ModelList>, ApiError> {
+    let services = state.services()?;
+    let cpu = services.cpu();
     let mut models = vec![ModelInfo {
         name: PRIOR.to_owned(),
         backend: "native".to_owned(),
         status: "ready".to_owned(),
         error: None,
         convention: Some(crate::depth::Convention::InverseRelative.name().to_owned()),
-        workers: Some(sizing.workers),
-        queue_capacity: Some(cfg.queue_capacity),
+        workers: Some(cpu.workers()),
+        queue_capacity: Some(cpu.capacity()),
         manifest: None,
-        details: Some(
-            serde_json::json!({ "pool": state.services().cpu().name(), "value_range": [0.0, crate::depth::prior::VALUE_MAX] }),
-        ),
+        details: Some(serde_json::json!({
+            "pool": cpu.name(),
+            "queue_depth": cpu.queue_depth(),
+            "value_range": [0.0, crate::depth::prior::VALUE_MAX],
+            "stats": cpu.stats(),
+        })),
     }];
-    models.extend(state.onnx_models());
-    Json(ModelList {
-        default_model: state.services().default_model().to_owned(),
-        models,
-    })
+    models.extend(services.models().list().into_iter().map(onnx_info));
+    Ok(Json(ModelList { default_model: services.default_model().to_owned(), models }))
+}
+
+fn onnx_info(m: EngineModel) -> ModelInfo {
+    let details = serde_json::json!({
+        "source": m.source,
+        "required": m.required,
+        "pool": m.pool,
+    });
+    ModelInfo {
+        name: m.name,
+        backend: "onnx".to_owned(),
+        status: m.status.to_owned(),
+        error: m.error,
+        convention: m.manifest.as_ref().map(|mf| mf.convention.name().to_owned()),
+        workers: m.pool.as_ref().map(|p| p.workers),
+        queue_capacity: m.pool.as_ref().map(|p| p.queue_capacity),
+        manifest: m.manifest.as_ref().and_then(|mf| serde_json::to_value(mf).ok()),
+        details: Some(details),
+    }
 }

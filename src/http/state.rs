@@ -1,13 +1,16 @@
-//! Shared server state: the pipeline services, settings, API keys, the Prometheus handle
-//! and the lifecycle phase (starting → ready → draining) that `/readyz` reports.
+//! Shared server state: the pipeline services (installed once models have loaded), settings,
+//! API keys, the Prometheus handle and the lifecycle phase (starting → ready → draining) that
+//! `/readyz` reports.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU8, Ordering};
-use std::time::Instant;
+use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
 
 use metrics_exporter_prometheus::PrometheusHandle;
 
 use super::auth::ApiKeys;
+use super::problem::ApiError;
+use crate::ErrorKind;
 use crate::config::ServeConfig;
 use crate::error::{Error, Result};
 use crate::pipeline::Services;
@@ -42,7 +45,7 @@ impl Phase {
 }
 
 struct Inner {
-    services: Services,
+    services: OnceLock<Services>,
     config: ServeConfig,
     keys: Option<ApiKeys>,
     phase: AtomicU8,
@@ -57,17 +60,13 @@ pub struct AppState {
 }
 
 impl AppState {
-    /// State for a server with these settings. Starts in [`Phase::Starting`]; call
-    /// [`AppState::set_phase`] with `Ready` once models are loaded.
-    pub fn new(
-        services: Services,
-        config: ServeConfig,
-        keys: Option<ApiKeys>,
-        metrics: PrometheusHandle,
-    ) -> AppState {
+    /// State for a server with these settings, in [`Phase::Starting`] with no services yet:
+    /// the server can listen (and answer `/healthz`, and `/readyz` with 503) while models
+    /// load; [`AppState::install`] then makes it ready.
+    pub fn new(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
         AppState {
             inner: Arc::new(Inner {
-                services,
+                services: OnceLock::new(),
                 config,
                 keys,
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
@@ -77,52 +76,45 @@ impl AppState {
         }
     }
 
-    /// The shared pipeline operations.
-    /// The services a configuration asks for: a CPU pool of `workers` threads with a queue of
-    /// `queue_capacity`, the decoder limits, the queue timeout and the default model.
-    pub fn services_for(config: &ServeConfig) -> Services {
-        let sizing = config.resolved();
-        let cpu = std::sync::Arc::new(crate::pipeline::CpuPool::new(
-            "cpu",
-            sizing.workers,
-            config.queue_capacity,
-        ));
-        let limits = crate::codec::DecodeLimits {
-            max_pixels: config.max_pixels,
-            ..Default::default()
-        };
-        Services::new(
-            cpu,
-            limits,
-            std::time::Duration::from_millis(config.queue_timeout_ms),
-            config.default_model.clone(),
-        )
+    /// State with its services built from the configuration now (blocking while models load)
+    /// and installed: what tests and embedders use.
+    pub fn from_config(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> Result<AppState> {
+        let services = Services::from_config(&config)?;
+        let state = AppState::new(config, keys, metrics);
+        state.install(services);
+        Ok(state)
     }
 
-    /// State built from a configuration alone (what `aquadepth serve` and the tests use).
-    pub fn from_config(
-        config: ServeConfig,
-        keys: Option<ApiKeys>,
-        metrics: PrometheusHandle,
-    ) -> AppState {
-        let services = AppState::services_for(&config);
-        AppState::new(services, config, keys, metrics)
+    /// Install the loaded services and turn ready (unless already draining).
+    pub fn install(&self, services: Services) {
+        if self.inner.services.set(services).is_err() {
+            tracing::warn!("services were already installed; keeping the first");
+        }
+        self.set_phase(Phase::Ready);
     }
 
-    pub fn services(&self) -> &Services {
-        &self.inner.services
+    /// The shared pipeline operations; 503 while models are still loading.
+    pub fn services(&self) -> Result<&Services, ApiError> {
+        self.inner.services.get().ok_or_else(|| {
+            ApiError::kind(ErrorKind::Unavailable, "the service is starting: models are loading; retry shortly")
+        })
     }
 
-    /// Run blocking work on the pipeline's CPU pool under the queue timeout (for the few
-    /// steps the pipeline has no operation for: `/evaluate`'s file decoding and scoring).
+    /// The services, if installed.
+    pub fn loaded(&self) -> Option<&Services> {
+        self.inner.services.get()
+    }
+
+    /// Run blocking work on the pipeline's CPU pool under the queue timeout (for the steps
+    /// the pipeline has no operation for: `/evaluate`'s file decoding and scoring).
     pub async fn on_cpu<T: Send + 'static>(
         &self,
         f: impl FnOnce() -> Result<T> + Send + 'static,
-    ) -> Result<T> {
-        let deadline =
-            Instant::now() + std::time::Duration::from_millis(self.inner.config.queue_timeout_ms);
-        let value: Result<T, Error> = self.inner.services.cpu().run(deadline, f).await?;
-        value
+    ) -> Result<T, ApiError> {
+        let services = self.services()?;
+        let deadline = Instant::now() + services.queue_timeout();
+        let value: Result<T, Error> = services.cpu().run(deadline, f).await.map_err(Error::from)?;
+        Ok(value?)
     }
 
     pub fn config(&self) -> &ServeConfig {
@@ -139,12 +131,9 @@ impl AppState {
 
     /// Draining is final: once set, no later call leaves it.
     pub fn set_phase(&self, phase: Phase) {
-        let _ = self
-            .inner
-            .phase
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
-                (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
-            });
+        let _ = self.inner.phase.fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
+            (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
+        });
     }
 
     pub fn is_draining(&self) -> bool {
@@ -158,16 +147,22 @@ impl AppState {
     pub fn uptime_s(&self) -> f64 {
         self.inner.started.elapsed().as_secs_f64()
     }
-}
 
-impl AppState {
-    /// Configured models that failed to load, as readiness reasons.
+    /// Configured models that failed to load (or are shutting down), as readiness reasons.
     pub fn model_failures(&self) -> Vec<String> {
-        Vec::new()
+        match self.loaded() {
+            Some(s) => s.models().ready().err().unwrap_or_default(),
+            None => Vec::new(),
+        }
     }
 
-    /// The ONNX models for `/models`.
-    pub fn onnx_models(&self) -> Vec<super::models::ModelInfo> {
-        Vec::new()
+    /// Close every pool to new work and wait, at most `grace` in total, for queued and running
+    /// jobs. `true` when everything finished. Blocking: call from a blocking thread.
+    pub fn drain_pools(&self, grace: Duration) -> bool {
+        let Some(s) = self.loaded() else { return true };
+        let until = Instant::now() + grace;
+        let cpu = s.cpu().shutdown(grace);
+        let models = s.models().shutdown(until.saturating_duration_since(Instant::now()));
+        cpu && models
     }
 }

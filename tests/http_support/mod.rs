@@ -8,7 +8,7 @@ use std::net::SocketAddr;
 
 use aquadepth::cli::{Cli, Command};
 use aquadepth::config::ServeConfig;
-use aquadepth::http::{self, AppState, Phase};
+use aquadepth::http::{self, AppState};
 use axum::Router;
 use clap::Parser;
 use image::{ImageBuffer, Luma, RgbImage};
@@ -49,8 +49,7 @@ impl Server {
             .api_keys_file
             .as_ref()
             .map(|p| http::auth::ApiKeys::load(p).expect("keys file"));
-        let state = AppState::from_config(cfg, keys, http::metrics::install());
-        state.set_phase(Phase::Ready);
+        let state = AppState::from_config(cfg, keys, http::metrics::install()).expect("services start");
         let router = http::with_middleware(extra(http::routes(&state)), state.clone());
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
