@@ -426,3 +426,83 @@ async fn evaluate_errors_then_success() {
     assert_eq!(res.status(), 200);
     s.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn depth_through_the_embedded_onnx_prior() {
+    let s = Server::start(&["--workers", "1"]).await;
+    let models: serde_json::Value = s
+        .client
+        .get(s.url("/models"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let onnx = models["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "prior-onnx")
+        .expect("prior-onnx is listed")
+        .clone();
+    assert_eq!(
+        onnx["status"], "ready",
+        "the embedded ONNX prior needs ONNX Runtime: run scripts/install-ort.sh (or set ORT_DYLIB_PATH): {onnx}"
+    );
+    assert_eq!(onnx["backend"], "onnx");
+    assert_eq!(
+        onnx["manifest"]["input_size"],
+        serde_json::json!([640, 480])
+    );
+    assert_eq!(onnx["workers"], 1);
+
+    let (w, h) = (100u32, 70u32);
+    let res = s
+        .client
+        .post(s.url("/depth"))
+        .query(&[
+            ("model", "prior-onnx"),
+            ("format", "npy"),
+            ("enhance", "none"),
+            ("refine", "none"),
+            ("size", "model"),
+        ])
+        .header("content-type", "image/png")
+        .body(png(&scene(w, h)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    assert_eq!(header(&res, "x-model"), "prior-onnx");
+    assert_eq!(header(&res, "x-depth-convention"), "inverse-relative");
+    let infer = timing(header(&res, "server-timing"))
+        .into_iter()
+        .find(|(n, _)| n == "infer")
+        .unwrap()
+        .1;
+    assert!(infer > 0.0, "the session ran");
+    let (nh, nw, values) = parse_npy_f32(&res.bytes().await.unwrap());
+    assert_eq!(
+        (nw, nh),
+        (320, 240),
+        "size=model is the model's native output"
+    );
+    assert!(values.iter().all(|v| v.is_finite()));
+
+    // size=input (default) brings it back to the upload's size, and png16 carries the scale.
+    let res = s
+        .client
+        .post(s.url("/depth"))
+        .query(&[("model", "prior-onnx")])
+        .header("content-type", "image/png")
+        .body(png(&scene(w, h)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    assert!(res.headers().get("x-depth-scale").is_some());
+    let img = decode(&res.bytes().await.unwrap());
+    assert_eq!((img.width(), img.height()), (w, h));
+    s.stop().await;
+}

@@ -117,3 +117,47 @@ async fn waiting_past_the_queue_timeout_is_504() {
         "an idle server still serves within the timeout"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_that_disconnects_has_its_queued_job_dropped() {
+    let s = std::sync::Arc::new(Server::start(&["--workers", "1", "--queue-capacity", "8"]).await);
+    let cpu = || s.state.loaded().unwrap().cpu().stats();
+    let before = cpu();
+    // A occupies the only worker.
+    let a = {
+        let s = s.clone();
+        tokio::spawn(async move { enhance(&s, png(&scene(640, 480))).await })
+    };
+    let t = std::time::Instant::now();
+    while cpu().started == before.started {
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(30),
+            "A never started"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+    }
+    // B queues behind it and gives up (its connection closes) before A is done.
+    let b = s
+        .client
+        .post(s.url("/enhance"))
+        .header("content-type", "image/png")
+        .body(png(&scene(64, 48)))
+        .timeout(std::time::Duration::from_millis(30))
+        .send()
+        .await;
+    assert!(b.is_err(), "B timed out on the client side");
+    assert_eq!(a.await.unwrap().status(), 200);
+    // The worker skips B's job instead of running it.
+    let t = std::time::Instant::now();
+    while cpu().cancelled == before.cancelled {
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(30),
+            "B's job was not dropped: {:?}",
+            cpu()
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    }
+    let after = cpu();
+    assert_eq!(after.started - before.started, 1, "only A ran: {after:?}");
+    assert_eq!(enhance(&s, png(&scene(16, 16))).await.status(), 200);
+}

@@ -428,3 +428,58 @@ async fn metrics_count_requests_by_endpoint_and_status() {
     assert!(text.contains("aquadepth_http_request_duration_seconds_bucket{endpoint=\"/healthz\",method=\"GET\",le=\"0.005\"}"));
     s.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_configured_model_that_fails_makes_readyz_503_but_the_rest_serves() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = dir.path().join("manifest.toml");
+    std::fs::write(&manifest, "name = \"broken\"\nthis is not toml [").unwrap();
+    let s = Server::start(&["--models", manifest.to_str().unwrap()]).await;
+    let res = s.client.get(s.url("/readyz")).send().await.unwrap();
+    assert_eq!(res.status(), 503);
+    let body: serde_json::Value = res.json().await.unwrap();
+    assert_eq!(body["ready"], false);
+    assert_eq!(
+        body["phase"], "ready",
+        "the server runs; a model is what is missing"
+    );
+    let reasons = body["reasons"].as_array().unwrap();
+    assert!(
+        reasons
+            .iter()
+            .any(|r| r.as_str().unwrap().contains("manifest.toml")),
+        "{body}"
+    );
+
+    let models: serde_json::Value = s
+        .client
+        .get(s.url("/models"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let failed = models["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["status"] == "failed")
+        .expect("listed as failed");
+    assert!(
+        failed["error"].as_str().is_some_and(|e| !e.is_empty()),
+        "{failed}"
+    );
+
+    // The native prior still serves.
+    let res = s
+        .client
+        .post(s.url("/depth"))
+        .header("content-type", "image/png")
+        .body(png(&scene(16, 16)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    s.stop().await;
+}

@@ -47,6 +47,22 @@ async fn sigterm_drains_in_flight_requests_and_exits_zero() {
     let base = format!("http://{addr}");
     let client = reqwest::Client::builder().no_proxy().build().unwrap();
 
+    // Models load in the background: /readyz turns 200 when they have.
+    let start = Instant::now();
+    while client
+        .get(format!("{base}/readyz"))
+        .send()
+        .await
+        .map(|r| r.status() != 200)
+        .unwrap_or(true)
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the server never became ready"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+
     // Four slow requests on one worker: one runs, three queue.
     let body = png(&scene(640, 480));
     let inflight: Vec<_> = (0..4)

@@ -82,7 +82,10 @@ pub async fn models(State(state): State<AppState>) -> Result<Json<ModelList>, Ap
         })),
     }];
     models.extend(services.models().list().into_iter().map(onnx_info));
-    Ok(Json(ModelList { default_model: services.default_model().to_owned(), models }))
+    Ok(Json(ModelList {
+        default_model: services.default_model().to_owned(),
+        models,
+    }))
 }
 
 fn onnx_info(m: EngineModel) -> ModelInfo {
@@ -96,10 +99,16 @@ fn onnx_info(m: EngineModel) -> ModelInfo {
         backend: "onnx".to_owned(),
         status: m.status.to_owned(),
         error: m.error,
-        convention: m.manifest.as_ref().map(|mf| mf.convention.name().to_owned()),
+        convention: m
+            .manifest
+            .as_ref()
+            .map(|mf| mf.convention.name().to_owned()),
         workers: m.pool.as_ref().map(|p| p.workers),
         queue_capacity: m.pool.as_ref().map(|p| p.queue_capacity),
-        manifest: m.manifest.as_ref().and_then(|mf| serde_json::to_value(mf).ok()),
+        manifest: m
+            .manifest
+            .as_ref()
+            .and_then(|mf| serde_json::to_value(mf).ok()),
         details: Some(details),
     }
 }

@@ -78,7 +78,11 @@ impl AppState {
 
     /// State with its services built from the configuration now (blocking while models load)
     /// and installed: what tests and embedders use.
-    pub fn from_config(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> Result<AppState> {
+    pub fn from_config(
+        config: ServeConfig,
+        keys: Option<ApiKeys>,
+        metrics: PrometheusHandle,
+    ) -> Result<AppState> {
         let services = Services::from_config(&config)?;
         let state = AppState::new(config, keys, metrics);
         state.install(services);
@@ -96,7 +100,10 @@ impl AppState {
     /// The shared pipeline operations; 503 while models are still loading.
     pub fn services(&self) -> Result<&Services, ApiError> {
         self.inner.services.get().ok_or_else(|| {
-            ApiError::kind(ErrorKind::Unavailable, "the service is starting: models are loading; retry shortly")
+            ApiError::kind(
+                ErrorKind::Unavailable,
+                "the service is starting: models are loading; retry shortly",
+            )
         })
     }
 
@@ -131,9 +138,12 @@ impl AppState {
 
     /// Draining is final: once set, no later call leaves it.
     pub fn set_phase(&self, phase: Phase) {
-        let _ = self.inner.phase.fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
-            (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
-        });
+        let _ = self
+            .inner
+            .phase
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
+                (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
+            });
     }
 
     pub fn is_draining(&self) -> bool {
@@ -162,7 +172,9 @@ impl AppState {
         let Some(s) = self.loaded() else { return true };
         let until = Instant::now() + grace;
         let cpu = s.cpu().shutdown(grace);
-        let models = s.models().shutdown(until.saturating_duration_since(Instant::now()));
+        let models = s
+            .models()
+            .shutdown(until.saturating_duration_since(Instant::now()));
         cpu && models
     }
 }

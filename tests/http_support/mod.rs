@@ -49,7 +49,8 @@ impl Server {
             .api_keys_file
             .as_ref()
             .map(|p| http::auth::ApiKeys::load(p).expect("keys file"));
-        let state = AppState::from_config(cfg, keys, http::metrics::install()).expect("services start");
+        let state =
+            AppState::from_config(cfg, keys, http::metrics::install()).expect("services start");
         let router = http::with_middleware(extra(http::routes(&state)), state.clone());
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
