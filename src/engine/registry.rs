@@ -67,12 +67,13 @@ struct Entry {
 }
 
 /// What `/models` shows for one model.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct ModelInfo {
     pub name: String,
     /// Manifest path, or "embedded in the binary".
     pub source: String,
     /// `ready` or `failed`.
+    #[schema(value_type = String, example = "ready")]
     pub status: &'static str,
     /// Why it failed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -86,7 +87,7 @@ pub struct ModelInfo {
 }
 
 /// A ready model's pool.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct PoolInfo {
     pub workers: usize,
     pub intra_threads: usize,
@@ -199,6 +200,36 @@ impl Registry {
             required,
             status,
         });
+    }
+
+    /// Opens one model outside a registry, as the CLI's `--model` names it: `prior-onnx` (the
+    /// embedded prior) or a manifest file / model folder. `prior` is the native backend, not an
+    /// ONNX model, and is refused here.
+    pub fn open(spec: &str, pool: &PoolConfig) -> Result<SessionPool, EngineError> {
+        if spec == EMBEDDED_PRIOR_NAME {
+            return SessionPool::new(
+                embedded_prior_manifest(),
+                ModelSource::Static(EMBEDDED_PRIOR_ONNX),
+                pool,
+            );
+        }
+        let path = Path::new(spec);
+        if spec == NATIVE_PRIOR_NAME || !path.exists() {
+            return Err(EngineError::UnknownModel {
+                name: spec.to_string(),
+                available: format!(
+                    "{EMBEDDED_PRIOR_NAME}, or a model folder / manifest file path \
+                     ({NATIVE_PRIOR_NAME} is the native backend, not an ONNX model)"
+                ),
+            });
+        }
+        let manifest = Manifest::load(path)?;
+        if manifest.name == NATIVE_PRIOR_NAME {
+            return Err(Registry::empty()
+                .name_conflict(&manifest.name, spec)
+                .expect("the reserved name conflicts"));
+        }
+        SessionPool::new(manifest, ModelSource::ManifestFile, pool)
     }
 
     /// The pool serving `name`: `UnknownModel` (404) or `ModelUnavailable` (503) otherwise.
