@@ -10,10 +10,11 @@ use crate::config::{LogFormat, ServeConfig};
 use crate::http::{self, AppState, auth::ApiKeys};
 use crate::pipeline::Services;
 
-/// Logs go to stderr; `RUST_LOG` overrides the default `info` filter.
+/// Logs go to stderr; `RUST_LOG` overrides the default `info,ort=warn` filter.
 fn init_logging(format: LogFormat) {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // ONNX Runtime logs every graph transformation at info: keep it to warnings by default.
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,ort=warn"));
     use std::io::IsTerminal;
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
