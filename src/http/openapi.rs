@@ -70,7 +70,16 @@ pub const SECURITY_SCHEME: &str = "bearer";
         openapi_json,
         docs,
     ),
-    components(schemas(Problem)),
+    components(schemas(
+        Problem,
+        super::enhance::MethodName,
+        super::enhance::ImageFormatName,
+        super::depth::DepthFormatName,
+        super::depth::RefineName,
+        super::depth::SizeName,
+        super::evaluate::AlignName,
+        super::evaluate::ConventionName,
+    )),
     modifiers(&CommonResponses),
     tags(
         (name = "inference", description = "Enhancement, depth estimation and evaluation"),
