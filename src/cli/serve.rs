@@ -14,7 +14,8 @@ use crate::pipeline::Services;
 fn init_logging(format: LogFormat) {
     use tracing_subscriber::EnvFilter;
     // ONNX Runtime logs every graph transformation at info: keep it to warnings by default.
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,ort=warn"));
+    let filter =
+        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,ort=warn"));
     use std::io::IsTerminal;
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
