@@ -4,18 +4,22 @@
 #   scripts/loadtest.sh [IMAGE.png]      (default: a synthetic 640×480 underwater frame)
 #
 # 1. builds the release binary (or uses $AQUADEPTH_BIN) and the load generator `oha`
-#    (`cargo install oha --locked --no-default-features` if it is missing: loopback needs no TLS);
+#    (`cargo install oha --locked --no-default-features --features native-tls` if it is missing:
+#    oha needs one TLS backend to compile; native-tls links the system OpenSSL, which avoids
+#    building aws-lc; loopback uses plain HTTP);
 # 2. measures the in-process per-frame cost with `aquadepth bench enhance` / `bench depth`;
 # 3. starts `aquadepth serve` on 127.0.0.1 (a free port) and, for POST /enhance and
 #    POST /depth (model prior), runs oha at concurrency 1, 4 and 32 (N requests each, capped
 #    at $LOADTEST_MAX_S seconds per run);
 # 4. restarts the server with a small pool (workers W, queue Q) and runs at 4× its capacity
-#    (4·(W+Q) concurrent clients): accepted requests' p99, rejections' latency and count;
+#    (4·(W+Q) concurrent clients, OVERLOAD_S seconds): accepted requests' p99, rejections'
+#    latency and count;
 # 5. prints a Markdown report (stdout) and keeps the raw oha JSON in bench-out/loadtest/.
 #    Peak RSS is the server's VmHWM from /proc.
 #
 # Environment: LOADTEST_N (requests per run, default 200), LOADTEST_MAX_S (default 60),
-# OVERLOAD_WORKERS (default 1), OVERLOAD_QUEUE (default 4), AQUADEPTH_BIN.
+# OVERLOAD_WORKERS (default 1), OVERLOAD_QUEUE (default 4), OVERLOAD_S (seconds per overload
+# run, default 5), AQUADEPTH_BIN (skip the release build).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
@@ -26,6 +30,7 @@ N="${LOADTEST_N:-200}"
 MAX_S="${LOADTEST_MAX_S:-60}"
 OW="${OVERLOAD_WORKERS:-1}"
 OQ="${OVERLOAD_QUEUE:-4}"
+OVERLOAD_S="${OVERLOAD_S:-5}"
 
 target="${CARGO_TARGET_DIR:-$root/target}"
 bin="${AQUADEPTH_BIN:-$target/release/aquadepth}"
@@ -35,7 +40,7 @@ if [[ -z "${AQUADEPTH_BIN:-}" ]]; then
 fi
 if ! command -v oha >/dev/null 2>&1; then
     echo "loadtest: installing oha (load generator) with cargo" >&2
-    cargo install oha --locked --no-default-features >&2
+    cargo install oha --locked --no-default-features --features native-tls >&2
 fi
 command -v python3 >/dev/null || { echo "loadtest: python3 is needed to summarise results" >&2; exit 1; }
 
@@ -101,11 +106,13 @@ except Exception as e: print(getattr(e, "code", 0))' "$base/readyz")" == 200 ]] 
     exit 1
 }
 
-# run NAME URL CONCURRENCY REQUESTS
+# run NAME URL CONCURRENCY BOUND: BOUND is a request count (`200`) or a duration (`5s`).
 run() {
-    local name="$1" url="$2" c="$3" n="$4"
+    local name="$1" url="$2" c="$3" bound="$4"
+    local limit=(-n "$bound")
+    [[ "$bound" == *s ]] && limit=(-z "$bound")
     timeout "$((MAX_S + 30))" oha --no-tui --output-format json --stats-success-breakdown \
-        -n "$n" -c "$c" -m POST -H "content-type: image/png" -D "$image" "$url" \
+        "${limit[@]}" -c "$c" -m POST -H "content-type: image/png" -D "$image" "$url" \
         >"$out/$name.json"
 }
 
@@ -131,8 +138,10 @@ capacity=$((OW + OQ))
 over=$((4 * capacity))
 echo "loadtest: overload, workers $OW, queue $OQ, $over clients" >&2
 start_server "$out/server-overload.log" --workers "$OW" --queue-capacity "$OQ"
-run "depth-overload" "$base/depth?model=prior" "$over" "$((N * 2))"
-run "enhance-overload" "$base/enhance" "$over" "$((N * 2))"
+# Time-bounded: rejections come back in about a millisecond, so a fixed count would be
+# spent on them before a few accepted requests finish.
+run "depth-overload" "$base/depth?model=prior" "$over" "${OVERLOAD_S}s"
+run "enhance-overload" "$base/enhance" "$over" "${OVERLOAD_S}s"
 rss_overload="$(peak_rss_mib)"
 stop_server
 
