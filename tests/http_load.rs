@@ -3,7 +3,7 @@
 
 mod http_support;
 
-use http_support::{Server, png, problem, scene};
+use http_support::{Server, png, problem, scene, slow_frame};
 
 async fn enhance(s: &Server, body: Vec<u8>) -> reqwest::Response {
     s.client
@@ -18,7 +18,7 @@ async fn enhance(s: &Server, body: Vec<u8>) -> reqwest::Response {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
     let s = std::sync::Arc::new(Server::start(&["--workers", "1", "--queue-capacity", "1"]).await);
-    let body = png(&scene(640, 480));
+    let body = slow_frame();
     let burst: Vec<_> = (0..12)
         .map(|_| {
             let (s, body) = (s.clone(), body.clone());
@@ -35,7 +35,7 @@ async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
                     image::load_from_memory(&res.bytes().await.unwrap())
                         .unwrap()
                         .width(),
-                    640
+                    3000
                 );
             }
             503 => {
@@ -86,7 +86,7 @@ async fn waiting_past_the_queue_timeout_is_504() {
         ])
         .await,
     );
-    let body = png(&scene(640, 480));
+    let body = slow_frame();
     let burst: Vec<_> = (0..6)
         .map(|_| {
             let (s, body) = (s.clone(), body.clone());
@@ -126,7 +126,7 @@ async fn a_client_that_disconnects_has_its_queued_job_dropped() {
     // A occupies the only worker.
     let a = {
         let s = s.clone();
-        tokio::spawn(async move { enhance(&s, png(&scene(640, 480))).await })
+        tokio::spawn(async move { enhance(&s, slow_frame()).await })
     };
     let t = std::time::Instant::now();
     while cpu().started == before.started {

@@ -7,7 +7,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use http_support::{png, scene};
+use http_support::slow_frame;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn sigterm_drains_in_flight_requests_and_exits_zero() {
@@ -64,7 +64,7 @@ async fn sigterm_drains_in_flight_requests_and_exits_zero() {
     }
 
     // Four slow requests on one worker: one runs, three queue.
-    let body = png(&scene(640, 480));
+    let body = slow_frame();
     let inflight: Vec<_> = (0..4)
         .map(|_| {
             let (client, url, body) = (client.clone(), format!("{base}/enhance"), body.clone());
@@ -117,7 +117,7 @@ async fn sigterm_drains_in_flight_requests_and_exits_zero() {
             .expect("an in-flight request is answered, not cut");
         assert_eq!(res.status(), 200);
         let img = image::load_from_memory(&res.bytes().await.unwrap()).unwrap();
-        assert_eq!((img.width(), img.height()), (640, 480));
+        assert_eq!((img.width(), img.height()), (3000, 2000));
     }
     let exit = tokio::task::spawn_blocking(move || child.wait())
         .await

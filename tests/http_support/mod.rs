@@ -259,3 +259,10 @@ pub async fn problem(res: reqwest::Response, status: u16) -> serde_json::Value {
     assert_eq!(body["request_id"], id.as_str(), "{body}");
     body
 }
+
+/// A frame big enough that enhancing it takes a while on any machine (3000×2000: tens to
+/// hundreds of milliseconds), for tests that need a job to be busy; encoded once.
+pub fn slow_frame() -> Vec<u8> {
+    static FRAME: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    FRAME.get_or_init(|| png(&scene(3000, 2000))).clone()
+}
