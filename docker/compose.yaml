@@ -1,0 +1,54 @@
+---
+# aquadepth plus Prometheus scraping its /metrics. From the repository root:
+#   docker compose -f docker/compose.yaml up --build
+# Service: http://localhost:8080 (try /docs); Prometheus: http://localhost:9090
+name: aquadepth
+services:
+  aquadepth:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+    image: aquadepth:0.1.0
+    ports:
+      - "8080:8080"
+    environment:
+      # The image already sets AQUADEPTH_ADDR=0.0.0.0:8080 and JSON logs; these are the
+      # settings people change most (all of them: docker/README.md).
+      AQUADEPTH_QUEUE_CAPACITY: "32"
+      AQUADEPTH_SHUTDOWN_GRACE_S: "25"
+      # To serve a UDepth export, mount it (volumes below) and list it with the prior:
+      # AQUADEPTH_MODELS: /models/prior,/models/udepth
+    # volumes:
+    #   - /path/to/export:/models/udepth:ro
+    # Docker's default is 10 s before SIGKILL; the service drains for up to
+    # AQUADEPTH_SHUTDOWN_GRACE_S (25 s) after SIGTERM.
+    stop_grace_period: 35s
+    # The same hardening as the Kubernetes manifests: read-only root, no capabilities.
+    read_only: true
+    tmpfs:
+      - /tmp
+    cap_drop:
+      - ALL
+    security_opt:
+      - no-new-privileges:true
+    # One container is one machine's worth of sessions: give it the cores it sizes for.
+    # cpus: "4"
+    restart: unless-stopped
+
+  prometheus:
+    image: prom/prometheus:v3.5.0
+    command:
+      - --config.file=/etc/prometheus/prometheus.yml
+      - --storage.tsdb.retention.time=7d
+    ports:
+      - "9090:9090"
+    volumes:
+      - ./prometheus.yml:/etc/prometheus/prometheus.yml:ro
+      - prometheus-data:/prometheus
+    depends_on:
+      aquadepth:
+        condition: service_healthy
+    restart: unless-stopped
+
+volumes:
+  prometheus-data: {}
