@@ -16,8 +16,8 @@ services:
       # settings people change most (all of them: docker/README.md).
       AQUADEPTH_QUEUE_CAPACITY: "32"
       AQUADEPTH_SHUTDOWN_GRACE_S: "25"
-      # To serve a UDepth export, mount it (volumes below) and list it with the prior:
-      # AQUADEPTH_MODELS: /models/prior,/models/udepth
+      # To serve a UDepth export, mount it (volumes below) and name it:
+      # AQUADEPTH_MODELS: /models/udepth
     # volumes:
     #   - /path/to/export:/models/udepth:ro
     # Docker's default is 10 s before SIGKILL; the service drains for up to

@@ -7,9 +7,10 @@
 # Not here on purpose:
 # - AQUADEPTH_WORKERS and AQUADEPTH_INTRA_THREADS are set in deployment.yaml, where the
 #   worker count is taken from the container's CPU limit.
-# - AQUADEPTH_MODELS, AQUADEPTH_DEFAULT_MODEL: unset serves the built-in prior. To serve a
-#   UDepth export mounted at /models/udepth (see k8s/README.md), add for example
-#     AQUADEPTH_MODELS: /models/prior,/models/udepth
+# - AQUADEPTH_MODELS, AQUADEPTH_DEFAULT_MODEL: unset serves the native `prior` and the
+#   ONNX `prior-onnx` compiled into the binary. To serve a UDepth export mounted at
+#   /models/udepth (see k8s/README.md), add for example
+#     AQUADEPTH_MODELS: /models/udepth
 #     AQUADEPTH_DEFAULT_MODEL: <the name in the export's manifest>
 # - AQUADEPTH_API_KEYS_FILE: point it at a mounted Secret file to require bearer tokens.
 apiVersion: v1

@@ -34,8 +34,8 @@ spec:
     spec:
       # The service never talks to the Kubernetes API.
       automountServiceAccountToken: false
-      # Service links would inject AQUADEPTH_SERVICE_HOST, AQUADEPTH_PORT, ... (from the
-      # Service named aquadepth) into the AQUADEPTH_* namespace that the binary reads.
+      # Service links would inject <SERVICE>_SERVICE_HOST, <SERVICE>_PORT, ... for the
+      # Service named aquadepth: variables under the AQUADEPTH_ prefix that the binary owns.
       enableServiceLinks: false
       # Above AQUADEPTH_SHUTDOWN_GRACE_S (25, configmap.yaml) plus the preStop pause (5), so
       # that the drain finishes before the kubelet sends SIGKILL.
