@@ -12,7 +12,8 @@ resources:
   # depends on a metrics pipeline that a plain cluster does not have.
   - hpa.yaml
   - pdb.yaml
-# Point this at the image you pushed: kustomize edit set image aquadepth=<registry>/aquadepth:<tag>
+# Point this at the image you pushed: add `newName: <registry>/aquadepth` and set newTag
+# (or: kustomize edit set image aquadepth=<registry>/aquadepth:<tag>).
 images:
   - name: aquadepth
     newTag: 0.1.0

@@ -935,3 +935,39 @@ fn image_carries_onnx_runtime_models_and_container_defaults() {
         "the ort stage reads it"
     );
 }
+
+#[test]
+fn image_tags_follow_the_crate_version() {
+    let version = env!("CARGO_PKG_VERSION");
+    let expected = format!("aquadepth:{version}");
+    let deploy = deployment();
+    assert_eq!(
+        str_at(&the_container(&deploy)["image"], "image"),
+        expected,
+        "deployment.yaml"
+    );
+    assert_eq!(
+        str_at(&compose_service()["image"], "compose image"),
+        expected,
+        "compose.yaml"
+    );
+    let kustomization = &yaml_docs("k8s/kustomization.yaml")[0];
+    let images = kustomization["images"]
+        .as_sequence()
+        .expect("kustomization images");
+    let ours = images
+        .iter()
+        .find(|i| i["name"].as_str() == Some("aquadepth"))
+        .expect("an images entry for aquadepth");
+    assert_eq!(
+        str_at(&ours["newTag"], "newTag"),
+        version,
+        "kustomization.yaml newTag"
+    );
+    for doc in ["docker/README.md", "k8s/README.md"] {
+        assert!(
+            read(doc).contains(&expected),
+            "{doc} builds or runs {expected}"
+        );
+    }
+}
