@@ -71,19 +71,9 @@ fn parse_setting(vars: &BTreeMap<String, ServeVar>, name: &str, value: &str) -> 
         .get(name)
         .ok_or_else(|| format!("{name} is not a serve variable"))?;
     let flag = format!("--{}", var.long);
-    aquadepth::cli::Cli::try_parse_from_args(["aquadepth", "serve", &flag, value])
-}
-
-trait TryParseArgs {
-    fn try_parse_from_args<const N: usize>(args: [&str; N]) -> Result<(), String>;
-}
-
-impl TryParseArgs for aquadepth::cli::Cli {
-    fn try_parse_from_args<const N: usize>(args: [&str; N]) -> Result<(), String> {
-        <aquadepth::cli::Cli as clap::Parser>::try_parse_from(args)
-            .map(|_| ())
-            .map_err(|e| e.to_string())
-    }
+    <aquadepth::cli::Cli as clap::Parser>::try_parse_from(["aquadepth", "serve", &flag, value])
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 // ---------------------------------------------------------------------------------------------
