@@ -1,6 +1,6 @@
 ---
 # aquadepth: each pod is one machine's worth of queues and ONNX Runtime sessions, sized from
-# its CPU limit; the Service spreads requests over pods and the HPA (hpa.yaml) adds pods.
+# its CPU limit; the Service spreads connections over pods and the HPA (hpa.yaml) adds pods.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -71,9 +71,10 @@ spec:
             - configMapRef:
                 name: aquadepth
           env:
-            # One session (and one CPU-pool thread) per CPU of the limit, each session with
-            # one ORT intra-op thread: workers x intra_threads = the limit, no
-            # oversubscription and no CFS throttling. A fractional limit is rounded up.
+            # Per pool (the CPU pool and each model's session pool) one worker per CPU of
+            # the limit, each session with one ORT intra-op thread: workers x intra_threads
+            # = the limit, so one busy model fills the pod's CPUs without oversubscribing
+            # them. A fractional limit is rounded up. Several busy models: k8s/README.md.
             - name: AQUADEPTH_WORKERS
               valueFrom:
                 resourceFieldRef:
