@@ -315,8 +315,9 @@ def random_init(model: UDepth, seed: int) -> UDepth:
     with torch.no_grad():
         for m in model.modules():
             if isinstance(m, nn.Conv2d):
-                fan_out = m.out_channels * m.kernel_size[0] * m.kernel_size[1] // m.groups
-                m.weight.normal_(0.0, math.sqrt(2.0 / fan_out), generator=g)
+                # fan-in scaling keeps activations O(1) through the BN-free decoder
+                fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1] // m.groups
+                m.weight.normal_(0.0, math.sqrt(2.0 / fan_in), generator=g)
                 if m.bias is not None:
                     m.bias.zero_()
             elif isinstance(m, (nn.BatchNorm2d, nn.LayerNorm)):

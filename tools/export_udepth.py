@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""Export UDepth (the authors' PyTorch checkpoint, or stand-in weights) to ONNX + manifest.
+
+    python tools/export_udepth.py --checkpoint model_RMI.pth --variant rmi --out DIR
+    python tools/export_udepth.py --random-init 0 --variant rmi --out DIR
+
+Writes DIR/model.onnx (opset 17, dynamic batch; input ``image`` [N, 3, H, W], outputs
+``bin_edges`` [N, 81] and ``depth`` [N, 1, H/2, W/2]) and DIR/manifest.toml, which aquadepth
+loads with ``--model DIR`` / ``--models PARENT``. Before writing the manifest the ONNX graph is
+run in ONNX Runtime and compared with the PyTorch network (the authors' forward order) on
+the same inputs; a deviation above --tolerance fails the export. No network access: the
+architecture is built locally and nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from udepth import UDepth, count_parameters, load_checkpoint, random_init  # noqa: E402
+from udepth.inputs import batch_nchw, synthetic_scene  # noqa: E402
+from udepth.manifest import write_manifest  # noqa: E402
+
+INPUT = "image"
+OUTPUTS = ("bin_edges", "depth")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be WxH, got {text!r}") from None
+    if w % 32 or h % 32 or w < 64 or h < 64 or (w // 32) * (h // 32) > 499:
+        # MobileNetV2 has stride 32; the mViT has 500 positional encodings (1 + queries + patches)
+        raise argparse.ArgumentTypeError("size must be multiples of 32, at least 64, at most 640x480-ish")
+    return w, h
+
+
+def condition_stand_in(model: UDepth, seed: int, logit_std: float = 3.0) -> None:
+    """Make random weights behave like a trained net's in scale, so deviations mean something.
+
+    Plain random init gives an almost constant depth map (std ~1e-4): every optimisation
+    would then look exact. We (1) re-estimate BatchNorm statistics on synthetic underwater
+    frames, so activations are normalised as in a trained MobileNetV2, and (2) scale the bin
+    logits to a set spread, so the bin softmax is as peaked as a trained model's and the
+    map spans much of [0, 1]. This is still not a trained model; only the path is proven.
+    """
+    rng = np.random.default_rng(seed + 1)
+    frames = [synthetic_scene(rng, 320, 240) for _ in range(8)]
+    x = torch.from_numpy(batch_nchw(frames, "rmi"))
+    bns = [m for m in model.modules() if isinstance(m, nn.BatchNorm2d)]
+    for bn in bns:
+        bn.reset_running_stats()
+        bn.momentum = None  # cumulative average over the calibration batches
+    model.train()
+    with torch.no_grad():
+        for i in range(0, len(frames), 2):
+            model(x[i : i + 2])
+    for bn in bns:
+        bn.momentum = 0.1
+    model.eval()
+    captured = {}
+    conv = model.conv_out[0]
+    hook = conv.register_forward_hook(lambda _m, _i, out: captured.setdefault("logits", out))
+    with torch.no_grad():
+        model(x[:2])
+    hook.remove()
+    logits = captured["logits"]
+    spread = float(logits.std())
+    with torch.no_grad():
+        scale = logit_std / max(spread, 1e-6)
+        conv.weight.mul_(scale)
+        conv.bias.mul_(scale)
+
+
+def verification_inputs(space: str, w: int, h: int, seed: int) -> np.ndarray:
+    """Two synthetic underwater frames (batch 2, so the dynamic batch is exercised)."""
+    rng = np.random.default_rng(seed)
+    return batch_nchw([synthetic_scene(rng, w, h) for _ in range(2)], space)
+
+
+def export_onnx(model: UDepth, path: str, w: int, h: int, opset: int) -> None:
+    dummy = torch.zeros(1, 3, h, w)
+    torch.onnx.export(
+        model,
+        (dummy,),
+        path,
+        dynamo=False,  # the TorchScript exporter gives a plain, self-contained graph
+        input_names=[INPUT],
+        output_names=list(OUTPUTS),
+        dynamic_axes={INPUT: {0: "batch"}, OUTPUTS[0]: {0: "batch"}, OUTPUTS[1]: {0: "batch"}},
+        opset_version=opset,
+        do_constant_folding=True,
+        external_data=False,
+    )
+
+
+def run_ort(path: str, x: np.ndarray, threads: int = 2) -> list[np.ndarray]:
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    return sess.run(list(OUTPUTS), {INPUT: x})
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="the authors' state dict (model_RMI.pth / model_RGB.pth)")
+    src.add_argument("--random-init", type=int, metavar="SEED", help="stand-in weights (proves the path)")
+    ap.add_argument("--variant", choices=("rmi", "rgb"), required=True, help="input space the weights were trained on")
+    ap.add_argument("--out", required=True, help="output folder (created)")
+    ap.add_argument(
+        "--head",
+        choices=UDepth.HEADS,
+        default="fused",
+        help="bin head: 'reference' = the authors' op order (softmax over NCHW channels); "
+        "'fused' (default) = equal values, softmax on the last axis, one MatMul (faster)",
+    )
+    ap.add_argument("--input-size", type=parse_size, default=(640, 480), metavar="WxH",
+                    help="network input size (default 640x480, the UDepth contract); smaller is a labelled speed/quality trade")
+    ap.add_argument("--name", help="model name in the manifest (default udepth-<variant>[-WxH])")
+    ap.add_argument("--opset", type=int, default=17)
+    ap.add_argument("--tolerance", type=float, default=1e-4, help="max |ORT - PyTorch| allowed")
+    ap.add_argument("--no-condition", action="store_true",
+                    help="with --random-init: keep the raw init (nearly constant output)")
+    args = ap.parse_args(argv)
+    if args.opset < 17:
+        ap.error("opset must be >= 17")
+    w, h = args.input_size
+
+    torch.manual_seed(0)
+    model = UDepth(head="reference")
+    if args.checkpoint:
+        load_checkpoint(model, args.checkpoint)
+        source = f"checkpoint {os.path.basename(args.checkpoint)}"
+    else:
+        random_init(model, args.random_init)
+        if not args.no_condition:
+            condition_stand_in(model, args.random_init)
+        source = f"random-init seed {args.random_init} (stand-in, not trained)"
+    model.eval()
+
+    total = count_parameters(model)
+    unused = sum(p.numel() for p in model.encoder.original_model.classifier.parameters())
+    unused += sum(p.numel() for p in model.decoder.conv3.parameters())
+    print(f"parameters: {total:,} in the state dict, {total - unused:,} used by the forward pass "
+          f"(MobileNetV2 classifier and decoder.conv3 are unused)")
+
+    os.makedirs(args.out, exist_ok=True)
+    onnx_path = os.path.join(args.out, "model.onnx")
+    exporter = UDepth(head=args.head)
+    exporter.load_state_dict(model.state_dict(), strict=True)
+    exporter.eval()
+    t0 = time.time()
+    export_onnx(exporter, onnx_path, w, h, args.opset)
+    print(f"exported {onnx_path} ({os.path.getsize(onnx_path) / 1e6:.1f} MB, head={args.head}, "
+          f"input {w}x{h}, opset {args.opset}) in {time.time() - t0:.1f}s")
+
+    x = verification_inputs(args.variant, w, h, seed=12345)
+    with torch.no_grad():
+        ref_edges, ref_depth = (t.numpy() for t in model(torch.from_numpy(x)))
+    ort_edges, ort_depth = run_ort(onnx_path, x)
+    dev_edges = float(np.abs(ort_edges - ref_edges).max())
+    dev_depth = float(np.abs(ort_depth - ref_depth).max())
+    print(f"verification (ONNX Runtime vs PyTorch reference, batch 2): max |d depth| = {dev_depth:.3e}, "
+          f"max |d bin_edges| = {dev_edges:.3e}; depth range [{ref_depth.min():.4f}, {ref_depth.max():.4f}], "
+          f"std {ref_depth.std():.4f}")
+    if not (dev_depth <= args.tolerance and dev_edges <= args.tolerance):
+        print(f"FAILED: deviation above {args.tolerance}", file=sys.stderr)
+        return 1
+
+    name = args.name or f"udepth-{args.variant}" + ("" if (w, h) == (640, 480) else f"-{w}x{h}")
+    write_manifest(
+        args.out,
+        name=name,
+        space=args.variant,
+        input_size=(w, h),
+        notes=[
+            f"exported by tools/export_udepth.py from {source}",
+            f"graph: fp32, head={args.head}; ONNX Runtime vs PyTorch max deviation {dev_depth:.2e}",
+        ],
+    )
+    print(f"wrote {os.path.join(args.out, 'manifest.toml')} (name {name})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
