@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Time exported UDepth variants side by side in Python ONNX Runtime (the raw baseline).
+
+    python tools/bench_udepth.py DIR_A DIR_B ... [--image IMG] [--threads 1,2] [--rounds 5]
+
+Every model folder (with manifest.toml + model.onnx, or a bare .onnx) gets one session per
+thread count. The rounds interleave the models (A, B, C, A, B, C, ...) so a noisy, shared
+machine slows them alike; each round runs --iters timed inferences after a warm-up, and the
+report gives the median latency, FPS, the ratio to the first model, and each model's max
+deviation from the first one's output on the same input (its [0, 1] depth map).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+import tomllib
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from udepth.inputs import batch_nchw, load_image, synthetic_scene  # noqa: E402
+
+
+def resolve(path: str) -> tuple[str, dict]:
+    if os.path.isdir(path):
+        with open(os.path.join(path, "manifest.toml"), "rb") as f:
+            man = tomllib.load(f)
+        return os.path.join(path, man["file"]), man
+    return path, {"name": os.path.basename(path), "input": "image", "output": "depth",
+                  "input_space": "rmi", "input_size": [640, 480]}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("models", nargs="+", help="exported folders (or .onnx files); the first is the baseline")
+    ap.add_argument("--image", help="an image (resized to each model's input size); default: a synthetic scene")
+    ap.add_argument("--threads", default="2", help="comma list of intra-op thread counts")
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--iters", type=int, default=4, help="timed runs per model per round")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--opt-level", choices=("basic", "extended", "all"), default="all",
+                    help="ORT graph optimisation level")
+    ap.add_argument("--json", help="also write the results here")
+    args = ap.parse_args()
+
+    import onnxruntime as ort
+
+    level = {"basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+             "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+             "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}[args.opt_level]
+    threads = [int(t) for t in args.threads.split(",")]
+    models = [resolve(p) for p in args.models]
+
+    frames: dict[tuple[int, int], np.ndarray] = {}
+    for _, man in models:
+        size = tuple(man["input_size"])
+        if size not in frames:
+            w, h = size
+            frames[size] = load_image(args.image, w, h) if args.image else synthetic_scene(np.random.default_rng(7), w, h)
+
+    print(f"onnxruntime {ort.__version__}, opt level {args.opt_level}, cpus {os.cpu_count()}, "
+          f"input {'synthetic scene' if not args.image else args.image}")
+    results = []
+    for nt in threads:
+        sessions = []
+        for path, man in models:
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = nt
+            so.inter_op_num_threads = 1
+            so.graph_optimization_level = level
+            sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+            x = batch_nchw([frames[tuple(man["input_size"])]], man["input_space"])
+            feed = {man["input"]: x}
+            for _ in range(args.warmup):
+                out = sess.run([man["output"]], feed)[0]
+            sessions.append((sess, man, feed, out))
+        times: list[list[float]] = [[] for _ in sessions]
+        for _ in range(args.rounds):
+            for i, (sess, man, feed, _out) in enumerate(sessions):
+                for _ in range(args.iters):
+                    t0 = time.perf_counter()
+                    sess.run([man["output"]], feed)
+                    times[i].append(time.perf_counter() - t0)
+        base_out = sessions[0][3]
+        base_med = statistics.median(times[0])
+        print(f"\nintra-op threads = {nt}   ({args.rounds} rounds x {args.iters} runs, interleaved)")
+        print(f"{'model':40s} {'median ms':>10s} {'FPS':>7s} {'speed-up':>8s} {'max dev':>9s}")
+        for (path, man), (_s, _m, _f, out), ts in zip(models, sessions, times):
+            med = statistics.median(ts)
+            dev = float(np.abs(out - base_out).max()) if out.shape == base_out.shape else float("nan")
+            label = os.path.basename(os.path.dirname(path)) or man["name"]
+            print(f"{label:40s} {med * 1e3:10.1f} {1 / med:7.2f} {base_med / med:8.2f} {dev:9.2e}")
+            results.append({"model": label, "threads": nt, "median_s": med, "fps": 1 / med,
+                            "speedup": base_med / med, "max_dev_vs_first": dev, "samples": ts})
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
