@@ -7,7 +7,8 @@ Every model folder (with manifest.toml + model.onnx, or a bare .onnx) gets one s
 thread count. The rounds interleave the models (A, B, C, A, B, C, ...) so a noisy, shared
 machine slows them alike; each round runs --iters timed inferences after a warm-up, and the
 report gives the median latency, FPS, the ratio to the first model, and each model's max
-deviation from the first one's output on the same input (its [0, 1] depth map).
+deviation from the first one's output on the same input (its [0, 1] depth map; a map of
+another size is first resized bilinearly to the first one's size).
 """
 
 from __future__ import annotations
@@ -33,6 +34,19 @@ def resolve(path: str) -> tuple[str, dict]:
         return os.path.join(path, man["file"]), man
     return path, {"name": os.path.basename(path), "input": "image", "output": "depth",
                   "input_space": "rmi", "input_size": [640, 480]}
+
+
+def resize_bilinear(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    """[N, 1, h0, w0] → [N, 1, h, w], bilinear at half-pixel centres (edge-clamped)."""
+    h0, w0 = img.shape[2:]
+    ys = np.clip((np.arange(h) + 0.5) * h0 / h - 0.5, 0, h0 - 1)
+    xs = np.clip((np.arange(w) + 0.5) * w0 / w - 0.5, 0, w0 - 1)
+    y0, x0 = np.floor(ys).astype(int), np.floor(xs).astype(int)
+    y1, x1 = np.minimum(y0 + 1, h0 - 1), np.minimum(x0 + 1, w0 - 1)
+    fy, fx = (ys - y0)[:, None], (xs - x0)[None, :]
+    a, b = img[..., y0[:, None], x0[None, :]], img[..., y0[:, None], x1[None, :]]
+    c, d = img[..., y1[:, None], x0[None, :]], img[..., y1[:, None], x1[None, :]]
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
 
 def main() -> int:
@@ -92,7 +106,9 @@ def main() -> int:
         print(f"{'model':40s} {'median ms':>10s} {'FPS':>7s} {'speed-up':>8s} {'max dev':>9s}")
         for (path, man), (_s, _m, _f, out), ts in zip(models, sessions, times):
             med = statistics.median(ts)
-            dev = float(np.abs(out - base_out).max()) if out.shape == base_out.shape else float("nan")
+            # a reduced-size variant is compared after resizing its map to the baseline's size
+            cmp = out if out.shape == base_out.shape else resize_bilinear(out, *base_out.shape[2:])
+            dev = float(np.abs(cmp - base_out).max())
             label = os.path.basename(os.path.dirname(path)) or man["name"]
             print(f"{label:40s} {med * 1e3:10.1f} {1 / med:7.2f} {base_med / med:8.2f} {dev:9.2e}")
             results.append({"model": label, "threads": nt, "median_s": med, "fps": 1 / med,

@@ -21,7 +21,6 @@ import time
 
 import numpy as np
 import torch
-import torch.nn as nn
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from udepth import UDepth, count_parameters, load_checkpoint, random_init  # noqa: E402
@@ -37,43 +36,37 @@ def parse_size(text: str) -> tuple[int, int]:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must be WxH, got {text!r}") from None
-    if w % 32 or h % 32 or w < 64 or h < 64 or (w // 32) * (h // 32) > 499:
-        # MobileNetV2 has stride 32; the mViT has 500 positional encodings (1 + queries + patches)
-        raise argparse.ArgumentTypeError("size must be multiples of 32, at least 64, at most 640x480-ish")
+    # The mViT cuts the half-resolution map into 16x16 patches: it needs at least 1 + 48 of
+    # them (regression token + queries) and has 500 positional encodings.
+    patches = (w // 32) * (h // 32)
+    if w % 16 or h % 16 or not 49 <= patches <= 500:
+        raise argparse.ArgumentTypeError(
+            f"size {w}x{h}: sides must be multiples of 16 and (W/32)*(H/32) in 49..500 "
+            f"(here {patches}); e.g. 640x480, 448x336, 320x240")
     return w, h
 
 
 def condition_stand_in(model: UDepth, seed: int, logit_std: float = 3.0) -> None:
-    """Make random weights behave like a trained net's in scale, so deviations mean something.
+    """Make random weights give a non-degenerate map, so deviations mean something.
 
-    Plain random init gives an almost constant depth map (std ~1e-4): every optimisation
-    would then look exact. We (1) re-estimate BatchNorm statistics on synthetic underwater
-    frames, so activations are normalised as in a trained MobileNetV2, and (2) scale the bin
-    logits to a set spread, so the bin softmax is as peaked as a trained model's and the
-    map spans much of [0, 1]. This is still not a trained model; only the path is proven.
+    Raw random init gives an almost constant depth map (the bin softmax sees tiny logits, so
+    every pixel gets the mean bin centre): any optimisation would then look exact. We scale
+    the 1x1 bin-logit conv so the logits over synthetic underwater frames have a set spread;
+    the map then spans much of [0, 1]. BatchNorm statistics are left at their init values:
+    re-estimating them on synthetic frames makes near-dead channels into huge noise
+    amplifiers (a random net has no learnt gains to damp them), which no trained net has.
+    This is still not a trained model; only the path is proven.
     """
     rng = np.random.default_rng(seed + 1)
-    frames = [synthetic_scene(rng, 320, 240) for _ in range(8)]
-    x = torch.from_numpy(batch_nchw(frames, "rmi"))
-    bns = [m for m in model.modules() if isinstance(m, nn.BatchNorm2d)]
-    for bn in bns:
-        bn.reset_running_stats()
-        bn.momentum = None  # cumulative average over the calibration batches
-    model.train()
-    with torch.no_grad():
-        for i in range(0, len(frames), 2):
-            model(x[i : i + 2])
-    for bn in bns:
-        bn.momentum = 0.1
+    x = torch.from_numpy(batch_nchw([synthetic_scene(rng, 320, 240) for _ in range(2)], "rmi"))
     model.eval()
     captured = {}
     conv = model.conv_out[0]
     hook = conv.register_forward_hook(lambda _m, _i, out: captured.setdefault("logits", out))
     with torch.no_grad():
-        model(x[:2])
+        model(x)
     hook.remove()
-    logits = captured["logits"]
-    spread = float(logits.std())
+    spread = float(captured["logits"].std())
     with torch.no_grad():
         scale = logit_std / max(spread, 1e-6)
         conv.weight.mul_(scale)
