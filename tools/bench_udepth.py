@@ -24,7 +24,7 @@ import tomllib
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from udepth.inputs import batch_nchw, load_image, synthetic_scene  # noqa: E402
+from udepth.inputs import batch_nchw, load_image, synthetic_scene
 
 
 def resolve(path: str) -> tuple[str, dict]:
@@ -32,8 +32,13 @@ def resolve(path: str) -> tuple[str, dict]:
         with open(os.path.join(path, "manifest.toml"), "rb") as f:
             man = tomllib.load(f)
         return os.path.join(path, man["file"]), man
-    return path, {"name": os.path.basename(path), "input": "image", "output": "depth",
-                  "input_space": "rmi", "input_size": [640, 480]}
+    return path, {
+        "name": os.path.basename(path),
+        "input": "image",
+        "output": "depth",
+        "input_space": "rmi",
+        "input_size": [640, 480],
+    }
 
 
 def resize_bilinear(img: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -57,16 +62,19 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--iters", type=int, default=4, help="timed runs per model per round")
     ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--opt-level", choices=("basic", "extended", "all"), default="all",
-                    help="ORT graph optimisation level")
+    ap.add_argument(
+        "--opt-level", choices=("basic", "extended", "all"), default="all", help="ORT graph optimisation level"
+    )
     ap.add_argument("--json", help="also write the results here")
     args = ap.parse_args()
 
     import onnxruntime as ort
 
-    level = {"basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
-             "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
-             "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL}[args.opt_level]
+    level = {
+        "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+    }[args.opt_level]
     threads = [int(t) for t in args.threads.split(",")]
     models = [resolve(p) for p in args.models]
 
@@ -75,10 +83,14 @@ def main() -> int:
         size = tuple(man["input_size"])
         if size not in frames:
             w, h = size
-            frames[size] = load_image(args.image, w, h) if args.image else synthetic_scene(np.random.default_rng(7), w, h)
+            frames[size] = (
+                load_image(args.image, w, h) if args.image else synthetic_scene(np.random.default_rng(7), w, h)
+            )
 
-    print(f"onnxruntime {ort.__version__}, opt level {args.opt_level}, cpus {os.cpu_count()}, "
-          f"input {'synthetic scene' if not args.image else args.image}")
+    print(
+        f"onnxruntime {ort.__version__}, opt level {args.opt_level}, cpus {os.cpu_count()}, "
+        f"input {'synthetic scene' if not args.image else args.image}"
+    )
     results = []
     for nt in threads:
         sessions = []
@@ -111,8 +123,17 @@ def main() -> int:
             dev = float(np.abs(cmp - base_out).max())
             label = os.path.basename(os.path.dirname(path)) or man["name"]
             print(f"{label:40s} {med * 1e3:10.1f} {1 / med:7.2f} {base_med / med:8.2f} {dev:9.2e}")
-            results.append({"model": label, "threads": nt, "median_s": med, "fps": 1 / med,
-                            "speedup": base_med / med, "max_dev_vs_first": dev, "samples": ts})
+            results.append(
+                {
+                    "model": label,
+                    "threads": nt,
+                    "median_s": med,
+                    "fps": 1 / med,
+                    "speedup": base_med / med,
+                    "max_dev_vs_first": dev,
+                    "samples": ts,
+                }
+            )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=1)

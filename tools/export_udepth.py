@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from udepth import UDepth, count_parameters, load_checkpoint, random_init  # noqa: E402
-from udepth.inputs import batch_nchw, synthetic_scene  # noqa: E402
-from udepth.manifest import write_manifest  # noqa: E402
+from udepth import UDepth, count_parameters, load_checkpoint, random_init
+from udepth.inputs import batch_nchw, synthetic_scene
+from udepth.manifest import write_manifest
 
 INPUT = "image"
 OUTPUTS = ("bin_edges", "depth")
@@ -42,7 +42,8 @@ def parse_size(text: str) -> tuple[int, int]:
     if w % 16 or h % 16 or not 49 <= patches <= 500:
         raise argparse.ArgumentTypeError(
             f"size {w}x{h}: sides must be multiples of 16 and (W/32)*(H/32) in 49..500 "
-            f"(here {patches}); e.g. 640x480, 448x336, 320x240")
+            f"(here {patches}); e.g. 640x480, 448x336, 320x240"
+        )
     return w, h
 
 
@@ -118,13 +119,19 @@ def main(argv: list[str] | None = None) -> int:
         help="bin head: 'reference' = the authors' op order (softmax over NCHW channels); "
         "'fused' (default) = equal values, softmax on the last axis, one MatMul (faster)",
     )
-    ap.add_argument("--input-size", type=parse_size, default=(640, 480), metavar="WxH",
-                    help="network input size (default 640x480, the UDepth contract); smaller is a labelled speed/quality trade")
+    ap.add_argument(
+        "--input-size",
+        type=parse_size,
+        default=(640, 480),
+        metavar="WxH",
+        help="network input size (default 640x480, the UDepth contract); smaller is a labelled speed/quality trade",
+    )
     ap.add_argument("--name", help="model name in the manifest (default udepth-<variant>[-WxH])")
     ap.add_argument("--opset", type=int, default=17)
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max |ORT - PyTorch| allowed")
-    ap.add_argument("--no-condition", action="store_true",
-                    help="with --random-init: keep the raw init (nearly constant output)")
+    ap.add_argument(
+        "--no-condition", action="store_true", help="with --random-init: keep the raw init (nearly constant output)"
+    )
     args = ap.parse_args(argv)
     if args.opset < 17:
         ap.error("opset must be >= 17")
@@ -133,7 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
     model = UDepth(head="reference")
     if args.checkpoint:
-        load_checkpoint(model, args.checkpoint)
+        try:
+            load_checkpoint(model, args.checkpoint)
+        except (OSError, RuntimeError, ValueError) as e:
+            # strict loading lists every missing/unexpected/mis-shaped tensor in the message
+            print(f"cannot load {args.checkpoint} as a UDepth state dict: {e}", file=sys.stderr)
+            return 2
         source = f"checkpoint {os.path.basename(args.checkpoint)}"
     else:
         random_init(model, args.random_init)
@@ -145,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
     total = count_parameters(model)
     unused = sum(p.numel() for p in model.encoder.original_model.classifier.parameters())
     unused += sum(p.numel() for p in model.decoder.conv3.parameters())
-    print(f"parameters: {total:,} in the state dict, {total - unused:,} used by the forward pass "
-          f"(MobileNetV2 classifier and decoder.conv3 are unused)")
+    print(
+        f"parameters: {total:,} in the state dict, {total - unused:,} used by the forward pass "
+        f"(MobileNetV2 classifier and decoder.conv3 are unused)"
+    )
 
     os.makedirs(args.out, exist_ok=True)
     onnx_path = os.path.join(args.out, "model.onnx")
@@ -155,8 +169,10 @@ def main(argv: list[str] | None = None) -> int:
     exporter.eval()
     t0 = time.time()
     export_onnx(exporter, onnx_path, w, h, args.opset)
-    print(f"exported {onnx_path} ({os.path.getsize(onnx_path) / 1e6:.1f} MB, head={args.head}, "
-          f"input {w}x{h}, opset {args.opset}) in {time.time() - t0:.1f}s")
+    print(
+        f"exported {onnx_path} ({os.path.getsize(onnx_path) / 1e6:.1f} MB, head={args.head}, "
+        f"input {w}x{h}, opset {args.opset}) in {time.time() - t0:.1f}s"
+    )
 
     x = verification_inputs(args.variant, w, h, seed=12345)
     with torch.no_grad():
@@ -164,9 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     ort_edges, ort_depth = run_ort(onnx_path, x)
     dev_edges = float(np.abs(ort_edges - ref_edges).max())
     dev_depth = float(np.abs(ort_depth - ref_depth).max())
-    print(f"verification (ONNX Runtime vs PyTorch reference, batch 2): max |d depth| = {dev_depth:.3e}, "
-          f"max |d bin_edges| = {dev_edges:.3e}; depth range [{ref_depth.min():.4f}, {ref_depth.max():.4f}], "
-          f"std {ref_depth.std():.4f}")
+    print(
+        f"verification (ONNX Runtime vs PyTorch reference, batch 2): max |d depth| = {dev_depth:.3e}, "
+        f"max |d bin_edges| = {dev_edges:.3e}; depth range [{ref_depth.min():.4f}, {ref_depth.max():.4f}], "
+        f"std {ref_depth.std():.4f}"
+    )
     if not (dev_depth <= args.tolerance and dev_edges <= args.tolerance):
         print(f"FAILED: deviation above {args.tolerance}", file=sys.stderr)
         return 1

@@ -26,18 +26,18 @@ import tomllib
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from udepth.inputs import batch_nchw, image_files, load_image, synthetic_scene  # noqa: E402
-from udepth.manifest import write_manifest  # noqa: E402
+from udepth.inputs import batch_nchw, image_files, load_image, synthetic_scene
+from udepth.manifest import write_manifest
 
 # Node-name prefixes of the TorchScript export (module paths), grouped for --keep-fp32.
 GROUPS = {
     # top-level ops: bin edges/centres, the fused logits MatMul, softmax, weighted sum
     "head": lambda n: not n.startswith(("/encoder/", "/decoder/", "/adaptive_bins_layer/")),
     # the patch transformer and bin-width regressor (tiny, and they set every bin centre)
-    "transformer": lambda n: n.startswith(
-        ("/adaptive_bins_layer/patch_transformer/", "/adaptive_bins_layer/regressor/")
-    )
-    or (n.startswith("/adaptive_bins_layer/") and "conv3x3" not in n),
+    "transformer": lambda n: (
+        n.startswith(("/adaptive_bins_layer/patch_transformer/", "/adaptive_bins_layer/regressor/"))
+        or (n.startswith("/adaptive_bins_layer/") and "conv3x3" not in n)
+    ),
     "mvit-conv": lambda n: n.startswith("/adaptive_bins_layer/conv3x3/"),
     "decoder-last": lambda n: n.startswith("/decoder/up5/"),
     "stem": lambda n: n.startswith("/encoder/original_model/features/features.0/"),
@@ -87,8 +87,11 @@ def main() -> int:
     ap.add_argument("--calib-synthetic", type=int, default=8, help="synthetic calibration frames")
     ap.add_argument("--calib-limit", type=int, default=16, help="max images taken from --calib-dir")
     ap.add_argument("--calib-method", choices=("minmax", "percentile", "entropy"), default="minmax")
-    ap.add_argument("--keep-fp32", default="head,transformer",
-                    help=f"comma list of node groups left in fp32 ({', '.join(GROUPS)}; 'none')")
+    ap.add_argument(
+        "--keep-fp32",
+        default="head,transformer",
+        help=f"comma list of node groups left in fp32 ({', '.join(GROUPS)}; 'none')",
+    )
     ap.add_argument("--eval-dir", help="folder of real images for the deviation check")
     ap.add_argument("--eval-synthetic", type=int, default=4)
     ap.add_argument("--max-dev", type=float, default=0.01, help="fail above this max |int8 - fp32|")
@@ -119,8 +122,10 @@ def main() -> int:
         exclude = [n for n in names if any(m(n) for m in matchers)]
         calib = frames_from(args.calib_dir, args.calib_synthetic, 1001, w, h, args.calib_limit)
         calib += [stretch(f) for f in calib]
-        print(f"calibrating on {len(calib)} frames ({args.calib_method}); {len(exclude)} nodes kept fp32 "
-              f"({', '.join(groups) or 'none'})")
+        print(
+            f"calibrating on {len(calib)} frames ({args.calib_method}); {len(exclude)} nodes kept fp32 "
+            f"({', '.join(groups) or 'none'})"
+        )
         t0 = time.time()
         quantize_static(
             pre,
@@ -131,12 +136,14 @@ def main() -> int:
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             nodes_to_exclude=exclude,
-            calibrate_method={"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
-                              "entropy": CalibrationMethod.Entropy}[args.calib_method],
+            calibrate_method={
+                "minmax": CalibrationMethod.MinMax,
+                "percentile": CalibrationMethod.Percentile,
+                "entropy": CalibrationMethod.Entropy,
+            }[args.calib_method],
             # (CalibMaxIntermediateOutputs is not used: in ORT 1.31 it drops the batches it
             # should merge; MinMax keeps only per-tensor min/max outputs, so memory is small)
-            extra_options={"ActivationSymmetric": False,
-                           "WeightSymmetric": True},
+            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
         )
         print(f"quantised in {time.time() - t0:.0f}s -> {out_model} ({os.path.getsize(out_model) / 1e6:.1f} MB)")
 
@@ -155,8 +162,10 @@ def main() -> int:
         devs.append(float(np.abs(a - b).max()))
         means.append(float(np.abs(a - b).mean()))
     max_dev = max(devs)
-    print(f"deviation int8 vs fp32 on {len(held)} held-out frames: max {max_dev:.4f} "
-          f"(median of per-frame max {np.median(devs):.4f}), mean abs {np.mean(means):.5f}")
+    print(
+        f"deviation int8 vs fp32 on {len(held)} held-out frames: max {max_dev:.4f} "
+        f"(median of per-frame max {np.median(devs):.4f}), mean abs {np.mean(means):.5f}"
+    )
 
     name = args.name or f"{man['name']}-int8"
     write_manifest(
@@ -165,8 +174,10 @@ def main() -> int:
         space=space,
         input_size=(w, h),
         notes=[
-            f"INT8 QDQ of {os.path.abspath(args.src)} by tools/optimize_udepth.py "
-            f"(calibration {args.calib_method}, {len(calib)} frames, fp32 kept: {', '.join(groups) or 'none'})",
+            (
+                f"INT8 QDQ of {os.path.abspath(args.src)} by tools/optimize_udepth.py "
+                f"(calibration {args.calib_method}, {len(calib)} frames, fp32 kept: {', '.join(groups) or 'none'})"
+            ),
             f"max |int8 - fp32| on {len(held)} held-out frames: {max_dev:.4f}; mean {np.mean(means):.5f}",
         ],
     )

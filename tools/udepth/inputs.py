@@ -27,7 +27,7 @@ def to_input_space(rgb: np.ndarray, space: str) -> np.ndarray:
 
 def _smooth_noise(rng: np.random.Generator, h: int, w: int, cells: int) -> np.ndarray:
     """Bilinear up-sampling of a coarse random grid: a cheap smooth field in [0, 1]."""
-    gh, gw = cells + 1, int(round(cells * w / h)) + 1
+    gh, gw = cells + 1, round(cells * w / h) + 1
     grid = rng.random((gh, gw))
     ys = np.linspace(0, gh - 1, h)
     xs = np.linspace(0, gw - 1, w)

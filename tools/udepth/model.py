@@ -23,8 +23,8 @@ import math
 from collections import OrderedDict
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 N_BINS = 80
 MIN_VAL = 0.001
@@ -57,7 +57,7 @@ class InvertedResidual(nn.Module):
 
     def __init__(self, cin: int, cout: int, stride: int, expand: int):
         super().__init__()
-        hidden = int(round(cin * expand))
+        hidden = cin * expand
         self.use_res_connect = stride == 1 and cin == cout
         layers: list[nn.Module] = []
         if expand != 1:
@@ -76,7 +76,7 @@ class InvertedResidual(nn.Module):
 
 class MobileNetV2(nn.Module):
     # (expansion t, channels c, repeats n, first stride s) — the paper's table 2
-    SETTINGS = [
+    SETTINGS = (
         (1, 16, 1, 1),
         (6, 24, 2, 2),
         (6, 32, 3, 2),
@@ -84,7 +84,7 @@ class MobileNetV2(nn.Module):
         (6, 96, 3, 1),
         (6, 160, 3, 2),
         (6, 320, 1, 1),
-    ]
+    )
 
     def __init__(self, num_classes: int = 1000):
         super().__init__()
@@ -336,7 +336,7 @@ def random_init(model: UDepth, seed: int) -> UDepth:
     return model
 
 
-def _unwrap_state_dict(obj) -> "OrderedDict[str, torch.Tensor]":
+def _unwrap_state_dict(obj) -> OrderedDict[str, torch.Tensor]:
     """Accepts a bare state dict, a {'model'|'state_dict': ...} wrapper, and DataParallel's
     'module.' prefix — the shapes checkpoints are commonly saved in."""
     if isinstance(obj, nn.Module):
