@@ -54,6 +54,43 @@ def resize_bilinear(img: np.ndarray, h: int, w: int) -> np.ndarray:
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
 
+def profile(ort, path: str, man: dict, frame: np.ndarray, threads: int, level, runs: int) -> None:
+    import collections
+    import tempfile
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.graph_optimization_level = level
+    so.enable_profiling = True
+    so.profile_file_prefix = os.path.join(tempfile.gettempdir(), "bench_udepth_profile")
+    sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+    feed = {man["input"]: batch_nchw([frame], man["input_space"])}
+    sess.run([man["output"]], feed)  # warm-up: also profiled, then dropped below
+    sess.run([man["output"]], feed)
+    for _ in range(runs):
+        sess.run([man["output"]], feed)
+    trace = sess.end_profiling()
+    with open(trace) as f:
+        events = json.load(f)
+    os.remove(trace)
+    # keep the last `runs` model runs only
+    starts = [e["ts"] for e in events if e.get("cat") == "Session" and e["name"] == "model_run"]
+    t0 = sorted(starts)[-runs] if len(starts) >= runs else 0
+    by_op: collections.Counter = collections.Counter()
+    by_node: collections.Counter = collections.Counter()
+    for e in events:
+        if e.get("cat") == "Node" and e["name"].endswith("_kernel_time") and e["ts"] >= t0:
+            by_op[e["args"]["op_name"]] += e["dur"]
+            by_node[e["name"][: -len("_kernel_time")]] += e["dur"]
+    total = sum(by_op.values()) or 1
+    print(f"\n{path}: {total / runs / 1e3:.1f} ms of kernel time per run ({threads} threads, {runs} runs)")
+    for op, t in by_op.most_common(10):
+        print(f"  {op:28s} {100 * t / total:5.1f}%")
+    print("  -- nodes")
+    for node, t in by_node.most_common(10):
+        print(f"  {node[:70]:70s} {100 * t / total:5.1f}%")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("models", nargs="+", help="exported folders (or .onnx files); the first is the baseline")
@@ -66,6 +103,12 @@ def main() -> int:
         "--opt-level", choices=("basic", "extended", "all"), default="all", help="ORT graph optimisation level"
     )
     ap.add_argument("--json", help="also write the results here")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="instead of timing, run ONNX Runtime's profiler (first thread count) and print "
+        "each model's share of kernel time by operator type and by node",
+    )
     args = ap.parse_args()
 
     import onnxruntime as ort
@@ -91,6 +134,11 @@ def main() -> int:
         f"onnxruntime {ort.__version__}, opt level {args.opt_level}, cpus {os.cpu_count()}, "
         f"input {'synthetic scene' if not args.image else args.image}"
     )
+    if args.profile:
+        for path, man in models:
+            profile(ort, path, man, frames[tuple(man["input_size"])], threads[0], level, args.iters)
+        return 0
+
     results = []
     for nt in threads:
         sessions = []
