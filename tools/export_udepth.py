@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 
@@ -135,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.opset < 17:
         ap.error("opset must be >= 17")
+    if args.name is not None and not re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}", args.name):
+        ap.error("--name: 1-64 letters, digits, '.', '_', '-', not starting with '.' (the engine's rule)")
+    if args.name == "prior":
+        ap.error("--name: 'prior' is reserved for the native prior")
     w, h = args.input_size
 
     torch.manual_seed(0)
@@ -164,6 +169,10 @@ def main(argv: list[str] | None = None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     onnx_path = os.path.join(args.out, "model.onnx")
+    stale = os.path.join(args.out, "manifest.toml")
+    if os.path.exists(stale):
+        # a manifest must never describe a model.onnx that has not passed verification
+        os.remove(stale)
     exporter = UDepth(head=args.head)
     exporter.load_state_dict(model.state_dict(), strict=True)
     exporter.eval()
