@@ -516,6 +516,10 @@ impl Services {
         opts: &DepthOptions,
         format: DepthFormat,
     ) -> Result<DepthResponse> {
+        opts.validate()?;
+        if let Model::Prior = self.resolve_model(opts)? {
+            return self.depth_native(bytes, opts, format).await;
+        }
         let p = self.predict(bytes, opts).await?;
         let Prediction {
             map,
@@ -531,6 +535,44 @@ impl Services {
             })
             .await?;
         timings.encode = encode;
+        timings.queue += queue;
+        Ok(DepthResponse {
+            bytes,
+            format,
+            content_type: depth_content_type(format),
+            info,
+            timings,
+        })
+    }
+
+    /// `POST /depth` with the native prior: decode → prior → encode as ONE CPU-pool job, so a
+    /// request admitted to the queue is never refused half-way by a later stage under overload
+    /// (the ONNX path has to leave the CPU pool for the session pool and cannot do this).
+    async fn depth_native(
+        &self,
+        bytes: Bytes,
+        opts: &DepthOptions,
+        format: DepthFormat,
+    ) -> Result<DepthResponse> {
+        let limits = self.limits;
+        let opts = opts.clone();
+        let ((bytes, info, mut timings), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let img = codec::decode_rgb8(&bytes, &limits)?;
+                let decode = t.elapsed();
+                let Prediction {
+                    map,
+                    info,
+                    mut timings,
+                } = native_prior(&img, &opts)?;
+                timings.decode = decode;
+                let t = Instant::now();
+                let bytes = codec::encode_depth(&map, format, info.range_max)?;
+                timings.encode = t.elapsed();
+                Ok((bytes, info, timings))
+            })
+            .await?;
         timings.queue += queue;
         Ok(DepthResponse {
             bytes,
