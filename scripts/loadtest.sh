@@ -109,10 +109,11 @@ except Exception as e: print(getattr(e, "code", 0))' "$base/readyz")" == 200 ]] 
 # run NAME URL CONCURRENCY BOUND: BOUND is a request count (`200`) or a duration (`5s`).
 run() {
     local name="$1" url="$2" c="$3" bound="$4"
+    shift 4 # further arguments go to oha (e.g. `-q RATE`)
     local limit=(-n "$bound")
     [[ "$bound" == *s ]] && limit=(-z "$bound")
     timeout "$((MAX_S + 30))" oha --no-tui --output-format json --stats-success-breakdown \
-        "${limit[@]}" -c "$c" -m POST -H "content-type: image/png" -D "$image" "$url" \
+        "${limit[@]}" -c "$c" "$@" -m POST -H "content-type: image/png" -D "$image" "$url" \
         >"$out/$name.json"
 }
 
@@ -142,6 +143,15 @@ start_server "$out/server-overload.log" --workers "$OW" --queue-capacity "$OQ"
 # spent on them before a few accepted requests finish.
 run "depth-overload" "$base/depth?model=prior" "$over" "${OVERLOAD_S}s"
 run "enhance-overload" "$base/enhance" "$over" "${OVERLOAD_S}s"
+# The closed-loop runs above retry each fast rejection at once (tens of thousands of requests
+# a second from a generator on the same cores), which measures the generator as much as the
+# server. These offer 4× the pool's throughput as an open-loop rate instead (oha -q), from the
+# in-process per-frame cost: 4 · workers · 1000 / total_ms requests per second.
+rate_of() {
+    python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); print(max(1, round(4 * int(sys.argv[2]) * 1000 / d["total_ms"])))' "$1" "$OW"
+}
+run "depth-overload-rate" "$base/depth?model=prior" "$over" "${OVERLOAD_S}s" -q "$(rate_of "$out/bench-depth.json")"
+run "enhance-overload-rate" "$base/enhance" "$over" "${OVERLOAD_S}s" -q "$(rate_of "$out/bench-enhance.json")"
 rss_overload="$(peak_rss_mib)"
 stop_server
 
@@ -183,13 +193,15 @@ print(f"Overload: workers {ow}, queue {oq} (capacity {int(ow) + int(oq)}), {over
 print()
 print("| endpoint | requests | accepted | rejected 503 | accepted p50 ms | accepted p99 ms | rejected p50 ms | rejected p99 ms |")
 print("|---|---:|---:|---:|---:|---:|---:|---:|")
-for ep in ("depth", "enhance"):
-    d = load(f"{ep}-overload")
+for ep in ("depth", "enhance", "depth-rate", "enhance-rate"):
+    name = ep.replace("-rate", "-overload-rate") if ep.endswith("-rate") else f"{ep}-overload"
+    d = load(name)
     codes = d.get("statusCodeDistribution", {})
     okl = d.get("latencyPercentilesSuccessful", {})
     bad = d.get("latencyPercentilesNotSuccessful", {})
     ok = sum(v for k, v in codes.items() if k.startswith("2"))
-    print(f"| /{ep} | {sum(codes.values())} | {ok} | {codes.get('503', 0)} | {ms(okl.get('p50'))} | {ms(okl.get('p99'))} | {ms(bad.get('p50'))} | {ms(bad.get('p99'))} |")
+    label = f"/{ep[:-5]} (4× rate, open loop)" if ep.endswith("-rate") else f"/{ep} (closed loop)"
+    print(f"| {label} | {sum(codes.values())} | {ok} | {codes.get('503', 0)} | {ms(okl.get('p50'))} | {ms(okl.get('p99'))} | {ms(bad.get('p50'))} | {ms(bad.get('p99'))} |")
 print()
 print(f"Peak RSS (VmHWM): {rss_d} MiB (default pools), {rss_o} MiB (overload run)")
 PY
