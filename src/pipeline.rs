@@ -256,16 +256,6 @@ pub struct Encoded {
     pub timings: Timings,
 }
 
-/// MIME type of a depth encoding.
-pub fn depth_content_type(format: DepthFormat) -> &'static str {
-    format.content_type()
-}
-
-/// MIME type of an image encoding.
-pub fn image_content_type(format: ImageFormat) -> &'static str {
-    format.content_type()
-}
-
 /// Everything the shared operations need; cheap to clone (shared pools).
 #[derive(Clone)]
 pub struct Services {
@@ -479,7 +469,7 @@ impl Services {
         Ok(Encoded {
             bytes,
             format,
-            content_type: image_content_type(format),
+            content_type: format.content_type(),
             width,
             height,
             timings,
@@ -539,7 +529,7 @@ impl Services {
         Ok(DepthResponse {
             bytes,
             format,
-            content_type: depth_content_type(format),
+            content_type: format.content_type(),
             info,
             timings,
         })
@@ -577,7 +567,7 @@ impl Services {
         Ok(DepthResponse {
             bytes,
             format,
-            content_type: depth_content_type(format),
+            content_type: format.content_type(),
             info,
             timings,
         })
