@@ -61,6 +61,8 @@ fn png_with(img: &RgbImage, c: CompressionType, f: FilterType) -> Vec<u8> {
 }
 
 fn benches(c: &mut Criterion) {
+    // As the binary does (src/memory.rs): reuse freed pages instead of faulting in new ones.
+    aquadepth::memory::retain_freed_memory();
     let (img, depth) = scene();
     let limits = DecodeLimits::default();
 

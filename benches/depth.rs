@@ -122,6 +122,8 @@ fn cases<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
 }
 
 fn wall(c: &mut Criterion) {
+    // As the binary does (src/memory.rs): reuse freed pages instead of faulting in new ones.
+    aquadepth::memory::retain_freed_memory();
     cases(c, "wall");
 }
 

@@ -19,6 +19,8 @@ fn params(method: Method) -> EnhanceParams {
 
 /// Every method on one 640×480 frame, one thread.
 fn methods(c: &mut Criterion) {
+    // As the binary does (src/memory.rs): reuse freed pages instead of faulting in new ones.
+    aquadepth::memory::retain_freed_memory();
     let img = synthetic::example_frame(640, 480);
     let mut g = c.benchmark_group("enhance_640x480");
     g.throughput(Throughput::Elements(640 * 480));

@@ -15,6 +15,7 @@ pub mod enhance;
 pub mod error;
 pub mod eval;
 pub mod http;
+pub mod memory;
 pub mod pipeline;
 
 pub use error::ErrorKind;

@@ -51,6 +51,7 @@ pub enum BenchCommand {
 
 /// Parse the command line, run the subcommand, and turn errors into a message and exit code 1.
 pub fn main() -> ExitCode {
+    crate::memory::retain_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Serve(cfg) => serve::run(cfg),

@@ -284,7 +284,7 @@ fn run(img: &RgbImage, params: &EnhanceParams, exec: Exec<'_>) -> Result<RgbImag
     }
 
     // Pass C: steps 3a/3b/4 row by row.
-    let table = ghe::scale_table(&ghe::equalisation_lut(&vhist));
+    let table = ghe::padded_scale_table(&ghe::equalisation_lut(&vhist));
     let blur = unsharp::Blur::new(params.sigma);
     let method = params.method;
     let src2 = step2.as_slice();

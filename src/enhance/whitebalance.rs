@@ -65,8 +65,6 @@ fn bucket(v: f32) -> usize {
 pub struct OrderStatistics<'a> {
     values: &'a [f32],
     counts: &'a [u32],
-    /// Bucket of each entry, computed once.
-    ids: Vec<u16>,
     /// `cum[b]`: number of elements in buckets before `b`.
     cum: Vec<u64>,
     total: u64,
@@ -76,12 +74,10 @@ pub struct OrderStatistics<'a> {
 impl<'a> OrderStatistics<'a> {
     pub fn new(values: &'a [f32], counts: &'a [u32]) -> Self {
         let mut cum = vec![0u64; BUCKETS + 1];
-        let mut ids = vec![0u16; values.len()];
         let mut sum = 0.0f64;
-        for ((&v, &c), id) in values.iter().zip(counts).zip(ids.iter_mut()) {
-            let b = bucket(v);
-            *id = b as u16;
-            cum[b + 1] += u64::from(c);
+        // Most of the 65 536 (channel, green) pairs of a frame never occur: skip them.
+        for (&v, &c) in values.iter().zip(counts).filter(|(_, c)| **c > 0) {
+            cum[bucket(v) + 1] += u64::from(c);
             sum += f64::from(v) * f64::from(c);
         }
         for b in 0..BUCKETS {
@@ -91,7 +87,6 @@ impl<'a> OrderStatistics<'a> {
         OrderStatistics {
             values,
             counts,
-            ids,
             cum,
             total,
             sum,
@@ -136,10 +131,10 @@ impl<'a> OrderStatistics<'a> {
             wanted[b] = true;
         }
         let mut items: Vec<(u16, f32, u32)> = Vec::new();
-        for (i, &id) in self.ids.iter().enumerate() {
-            // The rare bucket match first: that test is well predicted, the count test is not.
-            if wanted[id as usize] && self.counts[i] > 0 {
-                items.push((id, self.values[i], self.counts[i]));
+        for (&v, &c) in self.values.iter().zip(self.counts).filter(|(_, c)| **c > 0) {
+            let id = bucket(v);
+            if wanted[id] {
+                items.push((id as u16, v, c));
             }
         }
         items.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
