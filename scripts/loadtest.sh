@@ -17,6 +17,12 @@
 # 5. prints a Markdown report (stdout) and keeps the raw oha JSON in bench-out/loadtest/.
 #    Peak RSS is the server's VmHWM from /proc.
 #
+# During the overload runs (step 4) the server and the generator get one core each when the
+# machine has two or more (taskset -c 1 / -c 0; LOADTEST_PIN=0 turns it off): on a 2-core
+# machine an unpinned generator, busy sending bodies at 4× the server's capacity, otherwise
+# takes CPU time from the server's one worker, and its own scheduling delays would be counted
+# as the server's queueing latency. An external client has cores of its own.
+#
 # Environment: LOADTEST_N (requests per run, default 200), LOADTEST_MAX_S (default 60),
 # OVERLOAD_WORKERS (default 1), OVERLOAD_QUEUE (default 4), OVERLOAD_S (seconds per overload
 # run, default 5), AQUADEPTH_BIN (skip the release build).
@@ -86,7 +92,7 @@ trap stop_server EXIT
 start_server() {
     local log="$1"
     shift
-    "$bin" serve --addr 127.0.0.1:0 --log-format json "$@" 2>"$log" &
+    "${server_prefix[@]}" "$bin" serve --addr 127.0.0.1:0 --log-format json "$@" 2>"$log" &
     server_pid=$!
     local addr=""
     for _ in $(seq 1 600); do
@@ -106,13 +112,23 @@ except Exception as e: print(getattr(e, "code", 0))' "$base/readyz")" == 200 ]] 
     exit 1
 }
 
+server_prefix=()
+gen_prefix=()
+pin_overload() {
+    if [[ "${LOADTEST_PIN:-1}" != 0 ]] && command -v taskset >/dev/null && (($(nproc) >= 2)); then
+        server_prefix=(taskset -c 1)
+        gen_prefix=(taskset -c 0)
+        echo "loadtest: overload server pinned to CPU 1, generator to CPU 0" >&2
+    fi
+}
+
 # run NAME URL CONCURRENCY BOUND: BOUND is a request count (`200`) or a duration (`5s`).
 run() {
     local name="$1" url="$2" c="$3" bound="$4"
     shift 4 # further arguments go to oha (e.g. `-q RATE`)
     local limit=(-n "$bound")
     [[ "$bound" == *s ]] && limit=(-z "$bound")
-    timeout "$((MAX_S + 30))" oha --no-tui --output-format json --stats-success-breakdown \
+    timeout "$((MAX_S + 30))" "${gen_prefix[@]}" oha --no-tui --output-format json --stats-success-breakdown \
         "${limit[@]}" -c "$c" "$@" -m POST -H "content-type: image/png" -D "$image" "$url" \
         >"$out/$name.json"
 }
@@ -138,6 +154,7 @@ stop_server
 capacity=$((OW + OQ))
 over=$((4 * capacity))
 echo "loadtest: overload, workers $OW, queue $OQ, $over clients" >&2
+pin_overload
 start_server "$out/server-overload.log" --workers "$OW" --queue-capacity "$OQ"
 # Time-bounded: rejections come back in about a millisecond, so a fixed count would be
 # spent on them before a few accepted requests finish.
@@ -191,8 +208,10 @@ for ep in ("enhance", "depth"):
 print()
 print(f"Overload: workers {ow}, queue {oq} (capacity {int(ow) + int(oq)}), {over} concurrent clients")
 print()
-print("| endpoint | requests | accepted | rejected 503 | accepted p50 ms | accepted p99 ms | rejected p50 ms | rejected p99 ms |")
-print("|---|---:|---:|---:|---:|---:|---:|---:|")
+# Issue 5's targets: accepted p99 ≤ queue capacity × service time + 50 ms (service time: the
+# in-process per-frame total), rejections answered in ≤ 5 ms.
+print("| endpoint | requests | accepted | rejected 503 | accepted p50 ms | accepted p99 ms | p99 bound ms | rejected p50 ms | rejected p99 ms |")
+print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
 for ep in ("depth", "enhance", "depth-rate", "enhance-rate"):
     name = ep.replace("-rate", "-overload-rate") if ep.endswith("-rate") else f"{ep}-overload"
     d = load(name)
@@ -201,7 +220,9 @@ for ep in ("depth", "enhance", "depth-rate", "enhance-rate"):
     bad = d.get("latencyPercentilesNotSuccessful", {})
     ok = sum(v for k, v in codes.items() if k.startswith("2"))
     label = f"/{ep[:-5]} (4× rate, open loop)" if ep.endswith("-rate") else f"/{ep} (closed loop)"
-    print(f"| {label} | {sum(codes.values())} | {ok} | {codes.get('503', 0)} | {ms(okl.get('p50'))} | {ms(okl.get('p99'))} | {ms(bad.get('p50'))} | {ms(bad.get('p99'))} |")
+    t = bench[ep.replace("-rate", "")].get("total_ms")
+    bound = "—" if t is None else f"{int(oq) * t + 50:.0f}"
+    print(f"| {label} | {sum(codes.values())} | {ok} | {codes.get('503', 0)} | {ms(okl.get('p50'))} | {ms(okl.get('p99'))} | {bound} | {ms(bad.get('p50'))} | {ms(bad.get('p99'))} |")
 print()
 print(f"Peak RSS (VmHWM): {rss_d} MiB (default pools), {rss_o} MiB (overload run)")
 PY

@@ -44,6 +44,12 @@ pub struct ServeConfig {
     #[arg(long, env = "AQUADEPTH_INTRA_THREADS")]
     pub intra_threads: Option<usize>,
 
+    /// Nice value (0–19) of the pools' worker threads, above the async reactor's 0, so that
+    /// accepting, rejecting and answering requests never waits behind a running job. 0 keeps
+    /// the workers at the reactor's priority.
+    #[arg(long, env = "AQUADEPTH_WORKER_NICE", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    pub worker_nice: i32,
+
     /// Largest dynamic batch gathered into one inference run (1 disables batching).
     #[arg(long, env = "AQUADEPTH_MAX_BATCH", default_value_t = 1)]
     pub max_batch: usize,

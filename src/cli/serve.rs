@@ -38,6 +38,8 @@ pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
         Some(path) => Some(ApiKeys::load(path)?),
         None => None,
     };
+    // Before any pool exists: workers apply it to themselves when they start.
+    crate::engine::priority::set_worker_nice(cfg.worker_nice);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("aquadepth-http")

@@ -22,6 +22,9 @@
 //!   `shutdown`. The embedded `models/prior` is served as `prior-onnx`; the name `prior` is
 //!   reserved for the native backend and rejected.
 //!
+//! - [`priority`]: the nice value the pools' worker threads run at, so the async reactor
+//!   preempts them (`aquadepth serve --worker-nice`).
+//!
 //! # Queue discipline (both pools, [`queue`])
 //!
 //! Submitting try-pushes into a bounded queue: full ⇒ [`EngineError::QueueFull`] at once, closed
@@ -41,6 +44,7 @@
 
 pub mod cpu;
 pub mod manifest;
+pub mod priority;
 pub mod queue;
 pub mod registry;
 pub mod runtime;

@@ -264,6 +264,7 @@ impl<P: Reply> Queue<P> {
     ) -> std::io::Result<()> {
         let pool = self.pool.clone();
         let handle = std::thread::Builder::new().name(name).spawn(move || {
+            super::priority::apply_to_current_thread();
             if let Err(payload) = catch_unwind(AssertUnwindSafe(body)) {
                 tracing::error!(pool = %pool, "worker thread panicked: {}", panic_text(payload.as_ref()));
             }
