@@ -1,16 +1,39 @@
 #!/usr/bin/env python3
 """Make a serving variant of an exported UDepth folder: INT8 QDQ (static, calibrated).
 
-    python tools/optimize_udepth.py --src DIR_FP32 --out DIR_INT8 [--calib-dir IMAGES]
+    python tools/optimize_udepth.py --src DIR_FP32 --out DIR_INT8 [--calib-dir IMAGES]...
 
 The source is a folder written by tools/export_udepth.py (use the default fused head: the
 bin softmax then stays on the last axis and is kept in fp32). Calibration runs on synthetic
-underwater frames (always) plus, optionally, a folder of real images; every frame is used
+underwater frames (always) plus, optionally, folders of real images; every frame is used
 both as is and contrast-stretched, since the service feeds the network enhanced frames by
 default. Weights are int8 per output channel, activations uint8 (the u8s8 form ONNX Runtime's
 VNNI/AMX kernels run). The result is compared with the source graph on held-out frames
 (synthetic, plus --eval-dir if given) and the export fails when the max deviation on the
-[0, 1] depth output exceeds --max-dev (default 0.01).
+[0, 1] depth output exceeds --max-dev (default 0.01): manifest.toml is then not written
+(manifest.rejected.toml is left instead).
+
+Diagnostics (printed, and the deviations recorded in the manifest's comments):
+
+- conditioning (held-out frames): the fp32 graph's own deviation when its input is perturbed
+  by uniform noise of ±--noise-floor 8-bit steps (default 0.5, the rounding of an 8-bit
+  image). When that alone exceeds --max-dev the network is ill-conditioned: int8 rounding of
+  the blocks near its input or output will exceed it too (the stand-in weights of
+  export_udepth.py --random-init are such a network);
+- --sensitivity (calibration frames): each block (MobileNetV2 features.0..18, decoder
+  conv2/up0..up5, mViT conv) quantised alone, the rest fp32, sorted by the deviation it
+  causes, with its share of the conv MACs: the candidates for --keep-fp32;
+- 'auto' in --keep-fp32 (default): when the calibration frames' max deviation is above
+  --auto-target × --max-dev, the scan runs and blocks are moved to fp32, most sensitive
+  first, until it is below (or the fp32 share of conv MACs would pass --auto-max-fp32); the
+  held-out gate then decides as always;
+- --bench ROUNDS: the source and the result timed interleaved, 2 and 1 intra-op threads.
+
+Accuracy options: --keep-fp32 (node groups or name prefixes left in fp32; default
+head,transformer,stem,auto: the fast set, widened by 'auto' only when it misses the target), --calib-method minmax|percentile|entropy, --bias-correction (fold
+each conv's int8 weight-rounding bias into its fp32 bias before quantising), --activations
+u16 (16-bit activations: ONNX Runtime's CPU provider has no 16-bit conv kernels, so they run
+as fp32 with extra Q/DQ — slower than the fp32 graph). docs/models.md §6 has the measurements.
 """
 
 from __future__ import annotations
@@ -28,6 +51,14 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from udepth.inputs import batch_nchw, image_files, load_image, synthetic_scene
 from udepth.manifest import write_manifest
+from udepth.ptq import (
+    blocks,
+    channel_means,
+    conv_macs,
+    correct_weight_rounding_bias,
+    input_noise_deviation,
+    split_decoder_concats,
+)
 
 # Node-name prefixes of the TorchScript export (module paths), grouped for --keep-fp32.
 GROUPS = {
@@ -40,7 +71,13 @@ GROUPS = {
     ),
     "mvit-conv": lambda n: n.startswith("/adaptive_bins_layer/conv3x3/"),
     "decoder-last": lambda n: n.startswith("/decoder/up5/"),
-    "stem": lambda n: n.startswith("/encoder/original_model/features/features.0/"),
+    # the two last decoder blocks (120×160 and 240×320: ≈ 8.9 of the ≈ 18.5 G MAC per frame)
+    "decoder-late": lambda n: n.startswith(("/decoder/up4/", "/decoder/up5/")),
+    # MobileNetV2 features.0–3 (stem and the first two resolutions; cheap)
+    "encoder-early": lambda n: n.startswith(tuple(f"/encoder/features.{i}/" for i in range(4))),
+    # MobileNetV2's first conv (3→32, stride 2): it reads the network input, whose uint8
+    # rounding alone moves the stand-in's output by several hundredths; cheap in fp32
+    "stem": lambda n: n.startswith("/encoder/features.0/"),
     "encoder": lambda n: n.startswith("/encoder/"),
     "decoder": lambda n: n.startswith("/decoder/"),
 }
@@ -60,10 +97,10 @@ def stretch(frame: np.ndarray) -> np.ndarray:
     return np.clip((frame - lo) / np.maximum(hi - lo, 1e-3), 0, 1).astype(np.float32)
 
 
-def frames_from(folder: str | None, n_synth: int, seed: int, w: int, h: int, limit: int) -> list[np.ndarray]:
+def frames_from(folders: list[str] | None, n_synth: int, seed: int, w: int, h: int, limit: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     out = [synthetic_scene(rng, w, h) for _ in range(n_synth)]
-    if folder:
+    for folder in folders or []:
         out += [load_image(p, w, h) for p in image_files(folder)[:limit]]
     return out
 
@@ -78,94 +115,306 @@ class Reader:
         return next(self.items, None)
 
 
+def session(model, threads: int = 2):
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
+
+
+def deviation(refs: list[np.ndarray], sess, inp: str, out: str, xs: list[np.ndarray]) -> tuple[float, float, float]:
+    """(max, median of per-frame max, mean abs) of |sess(x) − ref| over the frames."""
+    devs, means = [], []
+    for x, a in zip(xs, refs):
+        d = np.abs(sess.run([out], {inp: x})[0] - a)
+        devs.append(float(d.max()))
+        means.append(float(d.mean()))
+    return max(devs), float(np.median(devs)), float(np.mean(means))
+
+
+def bench(src: str, dst: str, inp: str, out: str, x: np.ndarray, rounds: int) -> list[str]:
+    """Interleaved timing (src, dst, src, …) at 2 and 1 intra-op threads; report lines."""
+    import statistics
+
+    lines = []
+    for nt in (2, 1):
+        sess = [session(m, nt) for m in (src, dst)]
+        for s in sess:
+            for _ in range(2):
+                s.run([out], {inp: x})
+        ts: list[list[float]] = [[], []]
+        for _ in range(rounds):
+            for i, s in enumerate(sess):
+                for _ in range(2):
+                    t0 = time.perf_counter()
+                    s.run([out], {inp: x})
+                    ts[i].append(time.perf_counter() - t0)
+        a, b = (statistics.median(t) for t in ts)
+        lines.append(
+            f"{nt} thread{'s' if nt > 1 else ''}: fp32 {a * 1e3:.1f} ms ({1 / a:.2f} FPS), "
+            f"int8 {b * 1e3:.1f} ms ({1 / b:.2f} FPS), speed-up {a / b:.2f}"
+        )
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--src", required=True, help="fp32 folder from export_udepth.py")
     ap.add_argument("--out", required=True)
     ap.add_argument("--name", help="manifest name (default: <source name>-int8)")
-    ap.add_argument("--calib-dir", help="folder of real images for calibration (read at export time only)")
+    ap.add_argument(
+        "--calib-dir",
+        action="append",
+        help="folder of real images for calibration (repeatable; read at export time only)",
+    )
     ap.add_argument("--calib-synthetic", type=int, default=8, help="synthetic calibration frames")
-    ap.add_argument("--calib-limit", type=int, default=16, help="max images taken from --calib-dir")
+    ap.add_argument("--calib-limit", type=int, default=16, help="max images taken from each --calib-dir")
     ap.add_argument("--calib-method", choices=("minmax", "percentile", "entropy"), default="minmax")
+    ap.add_argument("--calib-percentile", type=float, default=99.999, help="with --calib-method percentile")
+    ap.add_argument(
+        "--calib-cache",
+        help="JSON file of calibrated tensor ranges: written when absent, reused when present "
+        "(same --calib-method; ranges of the source graph, so delete it when the source changes)",
+    )
     ap.add_argument(
         "--keep-fp32",
-        default="head,transformer",
-        help=f"comma list of node groups left in fp32 ({', '.join(GROUPS)}; 'none')",
+        default="head,transformer,stem,auto",
+        help=f"comma list of node groups or node-name prefixes ('/decoder/up5/') left in fp32 "
+        f"({', '.join(GROUPS)}; 'none'); add 'auto' to then keep further blocks in fp32, most "
+        "sensitive first (per-block scan on calibration frames), until the deviation is within "
+        "--max-dev or --auto-max-fp32 is reached",
     )
-    ap.add_argument("--eval-dir", help="folder of real images for the deviation check")
+    ap.add_argument(
+        "--auto-max-fp32",
+        type=float,
+        default=0.75,
+        metavar="SHARE",
+        help="with 'auto': stop before the conv MACs left in fp32 exceed this share (default 0.75)",
+    )
+    ap.add_argument(
+        "--auto-target",
+        type=float,
+        default=0.8,
+        metavar="FRACTION",
+        help="with 'auto': stop once the selection frames' max deviation is below FRACTION × --max-dev",
+    )
+    ap.add_argument(
+        "--activations",
+        choices=("u8", "u16"),
+        default="u8",
+        help="activation type: u8 (fast int8 kernels) or u16 (more accurate, runs slower than fp32 on CPU)",
+    )
+    ap.add_argument(
+        "--bias-correction",
+        action="store_true",
+        help="fold each quantised conv's expected int8 weight-rounding shift, (W_q - W)·E[x], into its bias",
+    )
+    ap.add_argument(
+        "--split-concat",
+        action="store_true",
+        help="rewrite each decoder block's conv over [upsampled, skip] as two convs + Add (exact in fp32), "
+        "so each input gets its own int8 scale",
+    )
+    ap.add_argument("--eval-dir", action="append", help="folder of real images for the deviation check (repeatable)")
     ap.add_argument("--eval-synthetic", type=int, default=4)
     ap.add_argument("--max-dev", type=float, default=0.01, help="fail above this max |int8 - fp32|")
+    ap.add_argument(
+        "--noise-floor",
+        type=float,
+        default=0.5,
+        metavar="STEPS",
+        help="conditioning check: fp32 deviation under ±STEPS/255 uniform input noise (0 = skip)",
+    )
+    ap.add_argument(
+        "--sensitivity", action="store_true", help="also quantise each block alone and report the deviation it causes"
+    )
+    ap.add_argument("--sensitivity-frames", type=int, default=6, help="held-out frames used by --sensitivity")
+    ap.add_argument("--bench", type=int, default=0, metavar="ROUNDS", help="time fp32 vs int8 interleaved")
     args = ap.parse_args()
 
     import onnx
-    import onnxruntime as ort
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     with open(os.path.join(args.src, "manifest.toml"), "rb") as f:
         man = tomllib.load(f)
     src_model = os.path.join(args.src, man["file"])
+    inp, outp = man["input"], man["output"]
     w, h = man["input_size"]
     space = man["input_space"]
-    groups = [g for g in args.keep_fp32.split(",") if g and g != "none"]
+    groups = [g for g in args.keep_fp32.split(",") if g and g not in ("none", "auto")]
+    auto = "auto" in args.keep_fp32.split(",")
     for g in groups:
         if g not in GROUPS and not g.startswith("/"):
             ap.error(f"unknown group {g!r}")
     matchers = [group_matcher(g) for g in groups]
+    method = {
+        "minmax": CalibrationMethod.MinMax,
+        "percentile": CalibrationMethod.Percentile,
+        "entropy": CalibrationMethod.Entropy,
+    }[args.calib_method]
+    act_type = {"u8": QuantType.QUInt8, "u16": QuantType.QUInt16}[args.activations]
+    extra = {"ActivationSymmetric": False, "WeightSymmetric": True}
+    if args.calib_method == "percentile":
+        extra["CalibPercentile"] = args.calib_percentile
+
+    def settings_text() -> str:
+        return (
+            f"calibration {args.calib_method}"
+            + (f" {args.calib_percentile}" if args.calib_method == "percentile" else "")
+            + f", activations {args.activations}, weights int8 per channel"
+            + f", bias correction {'on' if args.bias_correction else 'off'}"
+            + (", decoder concats split" if args.split_concat else "")
+            + f", fp32 kept: {', '.join(groups) or 'none'}"
+        )
+
+    settings = settings_text()
+
+    # held-out frames (different seed; optional real images), raw and stretched
+    held = frames_from(args.eval_dir, args.eval_synthetic, 2002, w, h, 10_000)
+    held += [stretch(f) for f in held]
+    held_x = [batch_nchw([f], space) for f in held]
+    ref_sess = session(src_model)
+    refs = [ref_sess.run([outp], {inp: x})[0] for x in held_x]
 
     os.makedirs(args.out, exist_ok=True)
     out_model = os.path.join(args.out, "model.onnx")
+    notes_extra: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         pre = os.path.join(tmp, "pre.onnx")
         quant_pre_process(src_model, pre, skip_symbolic_shape=True)
+        if args.split_concat:
+            model = onnx.load(pre)
+            k = split_decoder_concats(model)
+            onnx.save(model, pre)
+            del model
+            print(f"split the concat input of {k} decoder convs")
         names = [n.name for n in onnx.load(pre, load_external_data=False).graph.node]
         exclude = [n for n in names if any(m(n) for m in matchers)]
         calib = frames_from(args.calib_dir, args.calib_synthetic, 1001, w, h, args.calib_limit)
         calib += [stretch(f) for f in calib]
+        cache = args.calib_cache or os.path.join(tmp, "ranges.json")
+        reused = os.path.isfile(cache)
         print(
-            f"calibrating on {len(calib)} frames ({args.calib_method}); {len(exclude)} nodes kept fp32 "
-            f"({', '.join(groups) or 'none'})"
+            f"{'reusing ranges from ' + cache if reused else f'calibrating on {len(calib)} frames'}; "
+            f"{len(exclude)} nodes kept fp32; {settings}"
         )
+
+        def quantize(model_in: str, model_out: str, excl: list[str]) -> None:
+            quantize_static(
+                model_in,
+                model_out,
+                Reader(inp, calib, space),
+                quant_format=QuantFormat.QDQ,
+                per_channel=True,
+                activation_type=act_type,
+                weight_type=QuantType.QInt8,
+                nodes_to_exclude=excl,
+                calibrate_method=method,
+                # (CalibMaxIntermediateOutputs is not used: in ORT 1.31 it drops the batches it
+                # should merge; MinMax keeps only per-tensor min/max outputs, so memory is small)
+                extra_options=extra,
+                calibration_cache_path=cache,
+            )
+
         t0 = time.time()
-        quantize_static(
-            pre,
-            out_model,
-            Reader(man["input"], calib, space),
-            quant_format=QuantFormat.QDQ,
-            per_channel=True,
-            activation_type=QuantType.QUInt8,
-            weight_type=QuantType.QInt8,
-            nodes_to_exclude=exclude,
-            calibrate_method={
-                "minmax": CalibrationMethod.MinMax,
-                "percentile": CalibrationMethod.Percentile,
-                "entropy": CalibrationMethod.Entropy,
-            }[args.calib_method],
-            # (CalibMaxIntermediateOutputs is not used: in ORT 1.31 it drops the batches it
-            # should merge; MinMax keeps only per-tensor min/max outputs, so memory is small)
-            extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
-        )
+        pre_model = onnx.load(pre)
+        if args.bias_correction:
+            conv_nodes = [n for n in pre_model.graph.node if n.op_type == "Conv" and len(n.input) == 3]
+            tensors = sorted({n.input[0] for n in conv_nodes})
+            feeds = ({inp: batch_nchw([f], space)} for f in calib)
+            input_means = dict(zip(tensors, channel_means(pre, tensors, feeds)))
+
+        def quantized_input(excl: list[str]) -> str:
+            """The graph handed to the quantiser: with --bias-correction, the fp32 biases of the
+            convs that will be int8 carry their weight-rounding correction."""
+            if not args.bias_correction:
+                return pre
+            model = onnx.load(pre)
+            skip = set(excl)
+            convs = [n for n in model.graph.node if n.op_type == "Conv" and len(n.input) == 3 and n.name not in skip]
+            worst = correct_weight_rounding_bias(model, input_means, convs)
+            path = os.path.join(tmp, "pre-bias-corrected.onnx")
+            onnx.save(model, path)
+            print(f"bias correction: {len(convs)} convs, largest per-channel shift removed {worst:.3g}")
+            return path
+
+        quantize(quantized_input(exclude), out_model, exclude)
         print(f"quantised in {time.time() - t0:.0f}s -> {out_model} ({os.path.getsize(out_model) / 1e6:.1f} MB)")
 
-    # deviation on held-out frames (different seed; optional real images), raw and stretched
-    held = frames_from(args.eval_dir, args.eval_synthetic, 2002, w, h, 10_000)
-    held += [stretch(f) for f in held]
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 2
-    ref = ort.InferenceSession(src_model, so, providers=["CPUExecutionProvider"])
-    q8 = ort.InferenceSession(out_model, so, providers=["CPUExecutionProvider"])
-    devs, means = [], []
-    for f in held:
-        x = {man["input"]: batch_nchw([f], space)}
-        a = ref.run([man["output"]], x)[0]
-        b = q8.run([man["output"]], x)[0]
-        devs.append(float(np.abs(a - b).max()))
-        means.append(float(np.abs(a - b).mean()))
-    max_dev = max(devs)
+        if args.sensitivity or auto:
+            # selection frames: calibration frames (the held-out ones stay for the final gate)
+            k = max(1, min(args.sensitivity_frames, len(calib)))
+            sel_x = [batch_nchw([calib[i]], space) for i in np.linspace(0, len(calib) - 1, k).round().astype(int)]
+            sel_refs = [ref_sess.run([outp], {inp: x})[0] for x in sel_x]
+            macs = conv_macs(pre_model)
+            total_macs = sum(macs.values()) or 1
+
+            def fp32_share(excl) -> float:
+                return sum(macs.get(n, 0) for n in excl) / total_macs
+
+            target = args.auto_target * args.max_dev
+            if auto:
+                kept = set(exclude)
+                cur = deviation(sel_refs, session(out_model), inp, outp, sel_x)[0]
+                print(f"auto: start, selection max {cur:.4f} (target {target:.4f}), fp32 share {fp32_share(kept):.2f}")
+            rows = []
+            if args.sensitivity or (auto and cur > target):
+                one = os.path.join(tmp, "one.onnx")
+                for b in blocks(names):
+                    # (the scan quantises the plain graph: bias correction, if asked for, comes after)
+                    quantize(pre, one, [n for n in names if not n.startswith(b)])
+                    mx, _med, mean = deviation(sel_refs, session(one), inp, outp, sel_x)
+                    rows.append((mx, mean, b))
+                print(f"sensitivity (each block alone in int8, rest fp32; {k} calibration frames):")
+                for mx, mean, b in sorted(rows, reverse=True):
+                    share = fp32_share([n for n in names if n.startswith(b)])
+                    print(f"  {b:34s} max {mx:.4f}  mean abs {mean:.5f}  ({100 * share:.1f}% of conv MACs)")
+
+        if auto:
+            for _mx, _mean, b in sorted(rows, reverse=True):
+                if cur <= target:
+                    break
+                block_nodes = {n for n in names if n.startswith(b)}
+                if block_nodes <= kept:
+                    continue
+                if fp32_share(kept | block_nodes) > args.auto_max_fp32:
+                    print(f"auto: stop before {b}: fp32 share would be {fp32_share(kept | block_nodes):.2f}")
+                    break
+                kept |= block_nodes
+                groups.append(b)
+                exclude = sorted(kept)
+                quantize(quantized_input(exclude), out_model, exclude)
+                cur = deviation(sel_refs, session(out_model), inp, outp, sel_x)[0]
+                print(f"auto: + {b} in fp32 -> selection max {cur:.4f}, fp32 share {fp32_share(kept):.2f}")
+            settings = settings_text()
+            print(f"auto: chose {settings}; fp32 share of conv MACs {fp32_share(kept):.2f}")
+
+    q8 = session(out_model)
+    max_dev, med_dev, mean_dev = deviation(refs, q8, inp, outp, held_x)
     print(
         f"deviation int8 vs fp32 on {len(held)} held-out frames: max {max_dev:.4f} "
-        f"(median of per-frame max {np.median(devs):.4f}), mean abs {np.mean(means):.5f}"
+        f"(median of per-frame max {med_dev:.4f}), mean abs {mean_dev:.5f}"
     )
+    if args.noise_floor > 0:
+        amp = args.noise_floor / 255.0
+        nmax, nmean = input_noise_deviation(lambda x: ref_sess.run([outp], {inp: x})[0], held_x, refs, amp)
+        print(
+            f"conditioning: fp32 graph under ±{args.noise_floor:g}/255 input noise moves max {nmax:.4f}, "
+            f"mean abs {nmean:.5f}"
+        )
+        notes_extra.append(f"fp32 under ±{args.noise_floor:g}/255 input noise: max {nmax:.4f}; mean {nmean:.5f}")
+        if nmax > args.max_dev:
+            print(
+                f"  the fp32 network itself moves more than --max-dev {args.max_dev} under input noise "
+                "below one 8-bit step: it is ill-conditioned, so int8 in the blocks near its input or "
+                "output will likely exceed --max-dev (see --sensitivity; 'auto' keeps them in fp32)"
+            )
+    if args.bench > 0:
+        for line in bench(src_model, out_model, inp, outp, held_x[0], args.bench):
+            print("bench " + line)
 
     name = args.name or f"{man['name']}-int8"
     write_manifest(
@@ -174,11 +423,9 @@ def main() -> int:
         space=space,
         input_size=(w, h),
         notes=[
-            (
-                f"INT8 QDQ of {os.path.abspath(args.src)} by tools/optimize_udepth.py "
-                f"(calibration {args.calib_method}, {len(calib)} frames, fp32 kept: {', '.join(groups) or 'none'})"
-            ),
-            f"max |int8 - fp32| on {len(held)} held-out frames: {max_dev:.4f}; mean {np.mean(means):.5f}",
+            f"INT8 QDQ of {os.path.abspath(args.src)} by tools/optimize_udepth.py ({settings}; {len(calib)} calibration frames)",
+            f"max |int8 - fp32| on {len(held)} held-out frames: {max_dev:.4f}; mean {mean_dev:.5f}",
+            *notes_extra,
         ],
     )
     if max_dev > args.max_dev:
