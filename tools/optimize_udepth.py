@@ -109,7 +109,7 @@ class Reader:
     """onnxruntime.quantization CalibrationDataReader over prepared frames (batch 1)."""
 
     def __init__(self, name: str, frames: list[np.ndarray], space: str):
-        self.items = iter([{name: batch_nchw([f], space)} for f in frames])
+        self.items = ({name: batch_nchw([f], space)} for f in frames)  # lazy: unused on a cache hit
 
     def get_next(self):
         return next(self.items, None)
@@ -176,7 +176,7 @@ def main() -> int:
     ap.add_argument(
         "--calib-cache",
         help="JSON file of calibrated tensor ranges: written when absent, reused when present "
-        "(same --calib-method; ranges of the source graph, so delete it when the source changes)",
+        "(same --calib-method; ranges of the source graph, so delete it when the source or --split-concat changes)",
     )
     ap.add_argument(
         "--keep-fp32",

@@ -140,11 +140,12 @@ def split_decoder_concats(model) -> int:
     from onnx import helper, numpy_helper
 
     inferred = onnx.shape_inference.infer_shapes(model)
-    chans = {}
+    chans, spatial = {}, {}
     for vi in list(inferred.graph.value_info) + list(inferred.graph.input):
         dims = vi.type.tensor_type.shape.dim
         if len(dims) == 4 and dims[1].dim_value:
             chans[vi.name] = dims[1].dim_value
+            spatial[vi.name] = (dims[2].dim_value, dims[3].dim_value)
     inits = {i.name: i for i in model.graph.initializer}
     consumers: dict[str, list] = {}
     for n in model.graph.node:
@@ -179,6 +180,12 @@ def split_decoder_concats(model) -> int:
         a.attribute.extend(attrs)
         b.attribute.extend(attrs)
         add = helper.make_node("Add", [a.output[0], b.output[0]], [conv.output[0]], name=f"{base}/Add")
+        # record the new tensors' shapes (the upsampled input's is not inferred) for MAC counts
+        hs, ws = spatial[skip]
+        for t in (a.output[0], b.output[0]):
+            model.graph.value_info.append(
+                helper.make_tensor_value_info(t, onnx.TensorProto.FLOAT, ["batch", int(w.shape[0]), hs, ws])
+            )
         idx = list(model.graph.node).index(conv)
         model.graph.node.remove(conv)
         model.graph.node.remove(cat)
