@@ -25,8 +25,10 @@ Diagnostics (printed, and the deviations recorded in the manifest's comments):
   causes, with its share of the conv MACs: the candidates for --keep-fp32;
 - 'auto' in --keep-fp32 (default): when the calibration frames' max deviation is above
   --auto-target × --max-dev, the scan runs and blocks are moved to fp32, most sensitive
-  first, until it is below (or the fp32 share of conv MACs would pass --auto-max-fp32); the
-  held-out gate then decides as always;
+  first, until it is below (or the fp32 share of conv MACs would pass --auto-max-fp32);
+  with --auto-refine a second pass then tries each conv of those blocks back in int8,
+  largest first, and keeps it there when the target still holds. The held-out gate then
+  decides as always;
 - --bench ROUNDS: the source and the result timed interleaved, 2 and 1 intra-op threads.
 
 Accuracy options: --keep-fp32 (node groups or name prefixes left in fp32; default
@@ -194,6 +196,13 @@ def main() -> int:
         help="with 'auto': stop before the conv MACs left in fp32 exceed this share (default 0.75)",
     )
     ap.add_argument(
+        "--auto-refine",
+        action="store_true",
+        help="with 'auto': a second pass gives single convs of the added blocks back to int8 while the "
+        "calibration frames stay within the target (faster, but fits those few frames: the held-out "
+        "gate failed it on the authors'-init stand-in)",
+    )
+    ap.add_argument(
         "--auto-target",
         type=float,
         default=0.8,
@@ -246,6 +255,7 @@ def main() -> int:
     space = man["input_space"]
     groups = [g for g in args.keep_fp32.split(",") if g and g not in ("none", "auto")]
     auto = "auto" in args.keep_fp32.split(",")
+    initial_groups = list(groups)
     for g in groups:
         if g not in GROUPS and not g.startswith("/"):
             ap.error(f"unknown group {g!r}")
@@ -267,7 +277,8 @@ def main() -> int:
             + f", activations {args.activations}, weights int8 per channel"
             + f", bias correction {'on' if args.bias_correction else 'off'}"
             + (", decoder concats split" if args.split_concat else "")
-            + f", fp32 kept: {', '.join(groups) or 'none'}"
+            + f", fp32 kept: {', '.join(g for g in groups if not g.startswith('-')) or 'none'}"
+            + "".join(f", back in int8: {g[1:]}" for g in groups if g.startswith("-"))
         )
 
     settings = settings_text()
@@ -389,6 +400,29 @@ def main() -> int:
                 quantize(quantized_input(exclude), out_model, exclude)
                 cur = deviation(sel_refs, session(out_model), inp, outp, sel_x)[0]
                 print(f"auto: + {b} in fp32 -> selection max {cur:.4f}, fp32 share {fp32_share(kept):.2f}")
+            added = [g for g in groups if g.startswith("/") and g not in initial_groups]
+            if args.auto_refine and added and cur <= target:
+                # per conv: give each conv of the added blocks back to int8, largest first,
+                # keeping the change when the selection frames stay within the target
+                trial = os.path.join(tmp, "trial.onnx")
+                convs = sorted(
+                    (n for n in kept if macs.get(n) and any(n.startswith(b) for b in added)),
+                    key=lambda n: -macs[n],
+                )
+                for n in convs:
+                    excl = sorted(kept - {n})
+                    quantize(quantized_input(excl), trial, excl)
+                    got = deviation(sel_refs, session(trial), inp, outp, sel_x)[0]
+                    if got <= target:
+                        kept.discard(n)
+                        shutil.copyfile(trial, out_model)
+                        cur = got
+                        groups.append(f"-{n}")
+                    print(
+                        f"auto-refine: {n} in int8 -> selection max {got:.4f}: "
+                        f"{'kept in int8' if got <= target else 'back to fp32'}"
+                    )
+                exclude = sorted(kept)
             settings = settings_text()
             print(f"auto: chose {settings}; fp32 share of conv MACs {fp32_share(kept):.2f}")
 
