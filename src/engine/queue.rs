@@ -71,6 +71,33 @@ fn bump(c: &AtomicU64) {
     c.fetch_add(1, Ordering::Relaxed);
 }
 
+/// The queue's metric handles, registered once when the queue is made. A `metrics::…!` call
+/// with labels builds its key and looks it up in the recorder's registry each time (~0.2 µs
+/// with the Prometheus recorder, several per job); a handle records directly. Handles bind to
+/// the recorder installed when the pool is created (the server installs it first).
+struct Meters {
+    depth: metrics::Gauge,
+    wait: metrics::Histogram,
+    queue_full: metrics::Counter,
+    deadline: metrics::Counter,
+    cancelled: metrics::Counter,
+    shutdown: metrics::Counter,
+}
+
+impl Meters {
+    fn new(pool: &Arc<str>) -> Meters {
+        let rejections = |reason: &'static str| metrics::counter!("aquadepth_rejections_total", "pool" => pool.clone(), "reason" => reason);
+        Meters {
+            depth: metrics::gauge!("aquadepth_queue_depth", "pool" => pool.clone()),
+            wait: metrics::histogram!("aquadepth_queue_wait_seconds", "pool" => pool.clone()),
+            queue_full: rejections("queue_full"),
+            deadline: rejections("deadline"),
+            cancelled: rejections("cancelled"),
+            shutdown: rejections("shutdown"),
+        }
+    }
+}
+
 /// A bounded job queue and the worker threads that consume it.
 pub(crate) struct Queue<P> {
     pool: Arc<str>,
@@ -78,6 +105,7 @@ pub(crate) struct Queue<P> {
     tx: Mutex<Option<Sender<Job<P>>>>,
     rx: Receiver<Job<P>>,
     counters: Counters,
+    meters: Meters,
     workers: Mutex<Vec<JoinHandle<()>>>,
 }
 
@@ -86,8 +114,10 @@ impl<P: Reply> Queue<P> {
     pub fn new(pool: &str, capacity: usize) -> Arc<Self> {
         let capacity = capacity.max(1);
         let (tx, rx) = crossbeam_channel::bounded(capacity);
+        let pool: Arc<str> = Arc::from(pool);
         Arc::new(Queue {
-            pool: Arc::from(pool),
+            meters: Meters::new(&pool),
+            pool,
             capacity,
             tx: Mutex::new(Some(tx)),
             rx,
@@ -127,14 +157,8 @@ impl<P: Reply> Queue<P> {
         }
     }
 
-    fn reject(&self, reason: &'static str) {
-        metrics::counter!("aquadepth_rejections_total", "pool" => self.pool.clone(), "reason" => reason)
-            .increment(1);
-    }
-
     fn report_depth(&self) {
-        metrics::gauge!("aquadepth_queue_depth", "pool" => self.pool.clone())
-            .set(self.rx.len() as f64);
+        self.meters.depth.set(self.rx.len() as f64);
     }
 
     /// Queues a job or refuses it at once.
@@ -142,7 +166,7 @@ impl<P: Reply> Queue<P> {
         let guard = self.tx.lock().unwrap_or_else(|e| e.into_inner());
         let Some(tx) = guard.as_ref() else {
             bump(&self.counters.rejected_shutdown);
-            self.reject("shutdown");
+            self.meters.shutdown.increment(1);
             return Err(EngineError::ShuttingDown {
                 pool: self.pool.to_string(),
             });
@@ -162,7 +186,7 @@ impl<P: Reply> Queue<P> {
             Err(TrySendError::Full(_)) => {
                 drop(guard);
                 bump(&self.counters.rejected_full);
-                self.reject("queue_full");
+                self.meters.queue_full.increment(1);
                 Err(EngineError::QueueFull {
                     pool: self.pool.to_string(),
                     capacity: self.capacity,
@@ -172,7 +196,7 @@ impl<P: Reply> Queue<P> {
             Err(TrySendError::Disconnected(_)) => {
                 drop(guard);
                 bump(&self.counters.rejected_shutdown);
-                self.reject("shutdown");
+                self.meters.shutdown.increment(1);
                 Err(EngineError::ShuttingDown {
                     pool: self.pool.to_string(),
                 })
@@ -185,13 +209,13 @@ impl<P: Reply> Queue<P> {
     fn screen(&self, job: Job<P>) -> Option<Job<P>> {
         if job.payload.is_closed() {
             bump(&self.counters.cancelled);
-            self.reject("cancelled");
+            self.meters.cancelled.increment(1);
             return None;
         }
         let now = Instant::now();
         if now >= job.deadline {
             bump(&self.counters.expired);
-            self.reject("deadline");
+            self.meters.deadline.increment(1);
             let waited = now.saturating_duration_since(job.enqueued);
             job.payload.fail(EngineError::DeadlineExceeded {
                 pool: self.pool.to_string(),
@@ -234,15 +258,16 @@ impl<P: Reply> Queue<P> {
                     batch.extend(self.screen(job));
                 }
                 batch = batch.into_iter().filter_map(|j| self.screen(j)).collect();
+                self.report_depth();
             }
-            self.report_depth();
             if batch.is_empty() {
                 continue;
             }
             let now = Instant::now();
             for job in &batch {
                 bump(&self.counters.started);
-                metrics::histogram!("aquadepth_queue_wait_seconds", "pool" => self.pool.clone())
+                self.meters
+                    .wait
                     .record(now.saturating_duration_since(job.enqueued).as_secs_f64());
             }
             return Some(batch);

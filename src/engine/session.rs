@@ -467,6 +467,10 @@ fn worker(queue: Arc<Queue<InferJob>>, mut session: ModelSession, settings: Reso
     let model: Arc<str> = Arc::from(session.manifest.name.as_str());
     let out_len = session.manifest.output_len();
     let wait = Duration::from_micros(settings.batch_wait_us);
+    // Registered once per worker, not looked up per run (see `queue::Meters`).
+    let inference_seconds =
+        metrics::histogram!("aquadepth_inference_seconds", "model" => model.clone());
+    let batch_size = metrics::histogram!("aquadepth_batch_size", "model" => model.clone());
     while let Some(batch) = queue.next_batch(settings.max_batch, wait) {
         let n = batch.len();
         let started = Instant::now();
@@ -482,18 +486,21 @@ fn worker(queue: Arc<Queue<InferJob>>, mut session: ModelSession, settings: Reso
             }
         }));
         let run_time = started.elapsed();
-        metrics::histogram!("aquadepth_inference_seconds", "model" => model.clone())
-            .record(run_time.as_secs_f64());
-        metrics::histogram!("aquadepth_batch_size", "model" => model.clone()).record(n as f64);
+        inference_seconds.record(run_time.as_secs_f64());
+        batch_size.record(n as f64);
         match result {
             Ok(Ok(mut output)) => {
-                let mut chunks = Vec::with_capacity(n);
-                if n == 1 {
-                    chunks.push(std::mem::take(&mut output));
-                } else {
-                    chunks.extend(output.chunks_exact(out_len).map(<[f32]>::to_vec));
-                }
-                for (job, output) in batch.into_iter().zip(chunks) {
+                // The first request keeps the run's vector (truncated to its own map), so a
+                // single request is answered without copying; the others get copies.
+                let rest: Vec<Vec<f32>> = output
+                    .get(out_len..)
+                    .unwrap_or_default()
+                    .chunks_exact(out_len)
+                    .map(<[f32]>::to_vec)
+                    .collect();
+                output.truncate(out_len);
+                let outputs = std::iter::once(output).chain(rest);
+                for (job, output) in batch.into_iter().zip(outputs) {
                     let _ = job.payload.reply.send(Ok(Inference {
                         output,
                         queue_wait: started.saturating_duration_since(job.enqueued),
