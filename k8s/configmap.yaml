@@ -30,7 +30,7 @@ data:
   # Dynamic batching off: on CPU one frame per session keeps latency lowest.
   AQUADEPTH_MAX_BATCH: "1"
   AQUADEPTH_BATCH_WAIT_US: "2000"
-  AQUADEPTH_WORKER_NICE: "10"
+  AQUADEPTH_WORKER_NICE: "0"
   AQUADEPTH_MAX_BODY_BYTES: "67108864"
   AQUADEPTH_MAX_PIXELS: "33177600"
   # Drain time after SIGTERM. Keep deployment.yaml's terminationGracePeriodSeconds above this

@@ -44,10 +44,11 @@ pub struct ServeConfig {
     #[arg(long, env = "AQUADEPTH_INTRA_THREADS")]
     pub intra_threads: Option<usize>,
 
-    /// Nice value (0–19) of the pools' worker threads, above the async reactor's 0, so that
-    /// accepting, rejecting and answering requests never waits behind a running job. 0 keeps
-    /// the workers at the reactor's priority.
-    #[arg(long, env = "AQUADEPTH_WORKER_NICE", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    /// Nice value (0–19) of the pools' worker threads. Above 0 the async reactor preempts
+    /// running jobs, so rejections and responses never wait behind one; but a client storm of
+    /// instant retries then starves the accepted work (docs/load-benchmark.md). 0 (default):
+    /// workers and reactor share the CPU fairly.
+    #[arg(long, env = "AQUADEPTH_WORKER_NICE", default_value_t = 0, value_parser = clap::value_parser!(i32).range(0..=19))]
     pub worker_nice: i32,
 
     /// Largest dynamic batch gathered into one inference run (1 disables batching).

@@ -6,7 +6,9 @@
 //! waking reactor thread wait behind a running worker for up to a scheduler slice (several
 //! ms), which is what a rejected or finished request then waits. Running the workers at a
 //! higher nice value than the reactor lets the reactor preempt them at once, and costs the
-//! workers nothing while the reactor is idle. [`set_worker_nice`] is set once by
+//! workers nothing while the reactor is idle — but when the reactor is never idle (clients
+//! retrying every 503 at once) it also starves the workers, which is why `aquadepth serve`
+//! defaults to 0 (docs/http.md, "Priorities"). [`set_worker_nice`] is set once by
 //! `aquadepth serve` (`--worker-nice`); library users keep the default 0 (no change).
 //!
 //! Linux only (nice is per thread there); elsewhere it is a no-op. Raising a thread's nice
