@@ -9,6 +9,7 @@
 pub mod cli;
 pub mod codec;
 pub mod config;
+pub mod cpu_time;
 pub mod depth;
 pub mod engine;
 pub mod enhance;

@@ -3,6 +3,7 @@
 
 use super::enhance::pool_for;
 use crate::codec::{DecodeLimits, ImageFormat, decode_rgb8, encode_image};
+use crate::cpu_time::thread_cpu_ns;
 use crate::enhance::{EnhanceParams, Method, enhance, enhance_with_pool};
 use anyhow::Context;
 use std::path::PathBuf;
@@ -58,33 +59,6 @@ fn median(v: &mut [f64]) -> f64 {
     } else {
         (v[n / 2 - 1] + v[n / 2]) / 2.0
     }
-}
-
-/// CPU time this thread has run, in nanoseconds (`CLOCK_THREAD_CPUTIME_ID`; 64-bit Linux).
-#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
-fn thread_cpu_ns() -> Option<u64> {
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: i64,
-    }
-    unsafe extern "C" {
-        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-    }
-    const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-    let mut ts = Timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec (two 64-bit fields on 64-bit Linux) to a
-    // valid, exclusively borrowed location.
-    let rc = unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    (rc == 0).then(|| ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64)
-}
-
-#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
-fn thread_cpu_ns() -> Option<u64> {
-    None
 }
 
 fn ms(t: Instant) -> f64 {
