@@ -430,15 +430,7 @@ async fn evaluate_errors_then_success() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn depth_through_the_embedded_onnx_prior() {
     let s = Server::start(&["--workers", "1"]).await;
-    let models: serde_json::Value = s
-        .client
-        .get(s.url("/models"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let models = s.models().await;
     let onnx = models["models"]
         .as_array()
         .unwrap()

@@ -22,9 +22,7 @@ async fn health_ready_and_models() {
     assert_eq!(body["phase"], "ready");
     assert_eq!(body["reasons"], serde_json::json!([]));
 
-    let res = s.client.get(s.url("/models")).send().await.unwrap();
-    assert_eq!(res.status(), 200);
-    let body: serde_json::Value = res.json().await.unwrap();
+    let body = s.models().await;
     assert_eq!(body["default_model"], "prior");
     let prior = body["models"]
         .as_array()
@@ -451,15 +449,7 @@ async fn a_configured_model_that_fails_makes_readyz_503_but_the_rest_serves() {
         "{body}"
     );
 
-    let models: serde_json::Value = s
-        .client
-        .get(s.url("/models"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let models = s.models().await;
     let failed = models["models"]
         .as_array()
         .unwrap()

@@ -79,6 +79,13 @@ impl Server {
         format!("{}{}", self.base, path)
     }
 
+    /// `GET /models` (no credentials), which must answer 200, as JSON.
+    pub async fn models(&self) -> serde_json::Value {
+        let res = self.client.get(self.url("/models")).send().await.unwrap();
+        assert_eq!(res.status(), 200);
+        res.json().await.unwrap()
+    }
+
     /// Trigger the graceful shutdown and wait for the server to return.
     pub async fn stop(mut self) {
         if let Some(tx) = self.stop.take() {
