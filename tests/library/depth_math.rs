@@ -1,7 +1,7 @@
 //! The depth mathematics on hand-made inputs: RMI, the prior, bilinear resizing, the 2×2
 //! average, model input preparation, and the guided filter against a brute-force reference.
 
-mod depth_support;
+use crate::depth_support;
 
 use aquadepth::ErrorKind;
 use aquadepth::depth::guided::{GuidedParams, box_mean, guided_filter};

@@ -4,7 +4,7 @@
 //!
 //! Needs ONNX Runtime (scripts/install-ort.sh); without it these tests fail with that remedy.
 
-mod depth_support;
+use crate::depth_support;
 
 use aquadepth::ErrorKind;
 use aquadepth::depth::guided::{GuidedParams, guided_filter};

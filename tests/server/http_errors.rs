@@ -1,7 +1,7 @@
 //! Every client error the issue lists, triggered for real, each followed by a valid request
 //! on the same server that still succeeds.
 
-mod http_support;
+use crate::http_support;
 
 use http_support::{Server, jpeg, png, png_header_claiming, problem, scene};
 use reqwest::multipart::{Form, Part};

@@ -2,7 +2,7 @@
 //! (float32 LZW TIFF as FLSea ships, OpenEXR, .npy, 16-bit PNG with a scale, 8-bit PNG), masks,
 //! the error exits, and the dataset mode on a rendered FLSea-like folder.
 
-mod eval_support;
+use crate::eval_support;
 
 use aquadepth::codec::{self, DepthFormat, Mask};
 use aquadepth::depth::{Convention, DepthMap};

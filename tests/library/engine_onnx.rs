@@ -2,7 +2,7 @@
 //! deliberately wrong graphs. These tests need ONNX Runtime and FAIL (naming
 //! scripts/install-ort.sh) when it is absent.
 
-mod engine_support;
+use crate::engine_support;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

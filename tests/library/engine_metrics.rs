@@ -1,7 +1,7 @@
 //! The engine's metrics, read back through the Prometheus recorder the server installs.
 //! One test per process-wide recorder, so everything is in a single test.
 
-mod engine_support;
+use crate::engine_support;
 
 use std::time::{Duration, Instant};
 

@@ -7,7 +7,7 @@ use aquadepth::eval::dataset::{self, DEFAULT_METHODS, Pair, Prediction, Sample, 
 use aquadepth::eval::{Align, EvalOptions, evaluate, table};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-mod eval_support;
+use crate::eval_support;
 
 fn names(v: &[&str]) -> Vec<String> {
     v.iter().map(|s| s.to_string()).collect()

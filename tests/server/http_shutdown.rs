@@ -1,7 +1,7 @@
 //! SIGTERM on the real binary with requests in flight: every one completes, new connections
 //! are refused, and the process exits 0.
 
-mod http_support;
+use crate::http_support;
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

@@ -1,7 +1,7 @@
 //! Operational routes and cross-cutting behaviour: health, readiness, models, metrics, the
 //! OpenAPI document and Swagger UI, request ids, API keys, panics, draining, 404/405.
 
-mod http_support;
+use crate::http_support;
 
 use aquadepth::http::{self, Phase, ROUTES};
 use axum::routing::get;

@@ -2,7 +2,7 @@
 //! format is written, read back with the project's readers and compared with the pipeline run
 //! in process; bad invocations fail with a message and write nothing.
 
-mod depth_support;
+use crate::depth_support;
 
 use aquadepth::codec::{self, DecodeLimits, DepthFormat, ImageFormat};
 use aquadepth::depth::DepthMap;

@@ -1,7 +1,7 @@
 //! The shared depth operations (src/pipeline.rs) on rendered scenes: the native prior path,
 //! sizes, refinement, options and errors.
 
-mod depth_support;
+use crate::depth_support;
 
 use aquadepth::ErrorKind;
 use aquadepth::depth::guided::{GuidedParams, guided_filter};

@@ -1,7 +1,7 @@
 //! The inference endpoints end to end against an in-process server: every input form and
 //! output format, decoded and checked, with the headers SPEC §4 names.
 
-mod http_support;
+use crate::http_support;
 
 use http_support::{
     Server, gt_png16_mm, jpeg, mask_png, npy_f32, parse_npy_f32, png, problem, scene,

@@ -1,7 +1,7 @@
 //! Back-pressure: a full queue answers 503 + Retry-After at once, a request that waited past
 //! the queue timeout 504; the server keeps serving afterwards.
 
-mod http_support;
+use crate::http_support;
 
 use http_support::{Server, png, problem, scene, slow_frame};
 

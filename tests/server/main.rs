@@ -1,0 +1,11 @@
+//! HTTP integration tests against real in-process servers on 127.0.0.1:0, and the deployment
+//! manifests (Docker, Kubernetes) checked against the router. One test binary for the suite
+//! to link once; nextest runs every test in its own process.
+
+mod deploy_manifests;
+mod http_api;
+mod http_errors;
+mod http_load;
+mod http_ops;
+mod http_shutdown;
+mod http_support;
