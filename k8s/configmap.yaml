@@ -32,6 +32,11 @@ data:
   AQUADEPTH_BATCH_WAIT_US: "2000"
   AQUADEPTH_WORKER_NICE: "0"
   AQUADEPTH_MAX_BODY_BYTES: "67108864"
+  # Bytes of request bodies admitted and not yet finished, across all pools (503 beyond).
+  # 512 MiB of bodies leaves about 1.5 GiB of deployment.yaml's 2 GiB memory limit for the
+  # decoded frames and working buffers of the running jobs (a 33 MP frame decodes to ~100 MB
+  # of RGB and ~400 MB of f32 planes); a test checks that the budget stays under the limit.
+  AQUADEPTH_MAX_QUEUED_BYTES: "536870912"
   AQUADEPTH_MAX_PIXELS: "33177600"
   # Drain time after SIGTERM. Keep deployment.yaml's terminationGracePeriodSeconds above this
   # plus the preStop pause (a test checks it).

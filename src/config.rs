@@ -67,6 +67,13 @@ pub struct ServeConfig {
     #[arg(long, env = "AQUADEPTH_MAX_BODY_BYTES", default_value_t = 64 * 1024 * 1024)]
     pub max_body_bytes: usize,
 
+    /// Memory budget for request bodies: the bytes of every work request admitted and not yet
+    /// finished, across all pools. A request that does not fit is answered 503 +
+    /// `Retry-After` at once. The default (512 MiB) leaves room for decoding within the 2 GiB
+    /// memory limit of k8s/deployment.yaml.
+    #[arg(long, env = "AQUADEPTH_MAX_QUEUED_BYTES", default_value_t = 512 * 1024 * 1024)]
+    pub max_queued_bytes: usize,
+
     /// Largest decoded image, in pixels (422 beyond). Default: 8K UHD (7680×4320).
     #[arg(long, env = "AQUADEPTH_MAX_PIXELS", default_value_t = 7680 * 4320)]
     pub max_pixels: u64,

@@ -11,13 +11,17 @@ use bytes::Bytes;
 use super::problem::ApiError;
 
 /// Raw-body media types accepted as an image. The format itself is sniffed from the bytes;
-/// `application/octet-stream` is accepted for clients that cannot label their upload.
+/// `application/octet-stream` is accepted for clients that cannot label their upload, and
+/// `application/x-www-form-urlencoded` because it is what `curl --data-binary @frame.jpg`
+/// sends unless told otherwise. A body with no `Content-Type` at all is sniffed the same way.
+/// Bytes that are not a supported image are a 415 from the decoder either way.
 pub const IMAGE_TYPES: &[&str] = &[
     "image/png",
     "image/jpeg",
     "image/tiff",
     "image/webp",
     "application/octet-stream",
+    "application/x-www-form-urlencoded",
 ];
 
 /// The media type of a `Content-Type` header, lower-cased, without parameters.
@@ -32,13 +36,9 @@ pub fn media_type(headers: &HeaderMap) -> Option<String> {
     )
 }
 
-fn unsupported_type(got: Option<&str>) -> ApiError {
-    let got = match got {
-        Some(t) => format!("Content-Type '{t}' is not accepted"),
-        None => "the request has no Content-Type".to_owned(),
-    };
+fn unsupported_type(got: &str) -> ApiError {
     ApiError::unsupported_media(format!(
-        "{got}: send the image as the raw body with Content-Type image/png, image/jpeg, image/tiff or image/webp, \
+        "Content-Type '{got}' is not accepted: send the image as the raw body with Content-Type image/png, image/jpeg, image/tiff or image/webp, \
          or as multipart/form-data with a field named 'image'"
     ))
 }
@@ -105,15 +105,19 @@ impl<S: Send + Sync> FromRequest<S> for ImageUpload {
                     ApiError::bad_parameter("the multipart body has no field named 'image'")
                 })
             }
-            Some(t) if IMAGE_TYPES.contains(&t) => {
-                let bytes = Bytes::from_request(req, &())
-                    .await
-                    .map_err(|e| rejection(e.status(), e.body_text()))?;
-                Ok(ImageUpload(bytes))
-            }
-            other => Err(unsupported_type(other)),
+            None => raw_body(req).await,
+            Some(t) if IMAGE_TYPES.contains(&t) => raw_body(req).await,
+            Some(other) => Err(unsupported_type(other)),
         }
     }
+}
+
+/// The whole body as the image (its format is sniffed when it is decoded).
+async fn raw_body(req: Request) -> Result<ImageUpload, ApiError> {
+    let bytes = Bytes::from_request(req, &())
+        .await
+        .map_err(|e| rejection(e.status(), e.body_text()))?;
+    Ok(ImageUpload(bytes))
 }
 
 /// Requirements for `/evaluate`'s body: multipart only.

@@ -24,6 +24,7 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
 
 pub mod auth;
+pub mod budget;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
@@ -59,11 +60,13 @@ pub const REQUEST_TIME_HEADROOM: Duration = Duration::from_secs(60);
 
 /// The routes, without middleware. Tests may add routes before [`with_middleware`].
 pub fn routes(state: &AppState) -> Router<AppState> {
-    // Work endpoints refuse new requests at once while draining.
+    // Work endpoints refuse new requests at once while draining, then admit the body against
+    // the memory budget (route layers run last-added first).
     let work = Router::new()
         .route("/enhance", post(enhance::enhance))
         .route("/depth", post(depth::depth))
         .route("/evaluate", post(evaluate::evaluate))
+        .route_layer(from_fn_with_state(state.clone(), budget::admit_body))
         .route_layer(from_fn_with_state(
             state.clone(),
             layers::refuse_while_draining,

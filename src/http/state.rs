@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use metrics_exporter_prometheus::PrometheusHandle;
 
 use super::auth::ApiKeys;
+use super::budget::ByteBudget;
 use super::problem::ApiError;
 use crate::ErrorKind;
 use crate::config::ServeConfig;
@@ -50,6 +51,7 @@ struct Inner {
     keys: Option<ApiKeys>,
     phase: AtomicU8,
     metrics: PrometheusHandle,
+    budget: Arc<ByteBudget>,
     started: Instant,
 }
 
@@ -67,6 +69,7 @@ impl AppState {
         AppState {
             inner: Arc::new(Inner {
                 services: OnceLock::new(),
+                budget: ByteBudget::new(config.max_queued_bytes),
                 config,
                 keys,
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
@@ -126,6 +129,11 @@ impl AppState {
 
     pub fn config(&self) -> &ServeConfig {
         &self.inner.config
+    }
+
+    /// The memory budget over admitted request bodies (`--max-queued-bytes`).
+    pub fn budget(&self) -> &Arc<ByteBudget> {
+        &self.inner.budget
     }
 
     pub fn api_keys(&self) -> Option<&ApiKeys> {

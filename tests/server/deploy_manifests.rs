@@ -770,6 +770,44 @@ fn session_pool_is_sized_from_the_cpu_limit() {
     }
 }
 
+/// Kubernetes quantity in bytes (`2Gi`, `512Mi`, `1G`, plain bytes).
+fn quantity_bytes(q: &str) -> u64 {
+    let units = [
+        ("Ki", 1u64 << 10),
+        ("Mi", 1 << 20),
+        ("Gi", 1 << 30),
+        ("k", 1_000),
+        ("M", 1_000_000),
+        ("G", 1_000_000_000),
+    ];
+    for (suffix, mul) in units {
+        if let Some(n) = q.strip_suffix(suffix) {
+            return n.parse::<u64>().expect("quantity") * mul;
+        }
+    }
+    q.parse().expect("quantity in bytes")
+}
+
+#[test]
+fn memory_budget_fits_the_pod_memory_limit() {
+    let deploy = deployment();
+    let container = the_container(&deploy);
+    let limit = quantity_bytes(str_at(
+        &container["resources"]["limits"]["memory"],
+        "memory limit",
+    ));
+    let cm = configmap_data();
+    let budget: u64 = cm["AQUADEPTH_MAX_QUEUED_BYTES"].parse().unwrap();
+    let body: u64 = cm["AQUADEPTH_MAX_BODY_BYTES"].parse().unwrap();
+    // Bodies may take at most half the pod's memory: the rest is for decoded frames and
+    // working buffers of the running jobs, and the process itself.
+    assert!(
+        budget * 2 <= limit,
+        "budget {budget} B is over half the {limit} B memory limit"
+    );
+    assert!(budget >= body, "the budget holds at least one largest body");
+}
+
 #[test]
 fn manifests_are_wired_together() {
     let deploy = deployment();

@@ -161,14 +161,16 @@ async fn malformed_images_are_415_or_422() {
             "{body}"
         );
         still_serves(&s).await;
+        // No Content-Type at all: sniffed, so bytes that are not an image are a 415.
         let res = s
             .client
             .post(s.url(path))
-            .body(png(&scene(8, 8)))
+            .body(b"hello, I am not an image".to_vec())
             .send()
             .await
             .unwrap();
-        problem(res, 415).await;
+        let body = problem(res, 415).await;
+        assert_eq!(body["code"], "unsupported-media");
         still_serves(&s).await;
         // Multipart without an `image` field, or with a misspelt one.
         let form = Form::new().part("picture", Part::bytes(png(&scene(8, 8))));

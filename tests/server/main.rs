@@ -9,3 +9,4 @@ mod http_load;
 mod http_ops;
 mod http_shutdown;
 mod http_support;
+mod http_uploads;

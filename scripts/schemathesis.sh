@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# Property-based check of the live API against its own OpenAPI document (schemathesis):
+# starts `aquadepth serve` on a free loopback port with API keys required, lets schemathesis
+# generate requests for every operation from /openapi.json (bounded: a fixed number of
+# examples per operation and a fixed seed, so a run is reproducible), and fails on any
+# finding — a 5xx, a response that breaks the document, a schema-valid request the server
+# refuses, or a schema-invalid one it accepts.
+#
+# Usage: scripts/schemathesis.sh [BINARY]   (default: target/debug/aquadepth, built by the suite)
+# Environment: ST_MAX_EXAMPLES (default 40), ST_SEED (default 1).
+# The tool lives in <repo>/.venv-schemathesis (git-ignored), created on first use from the
+# pinned versions in scripts/schemathesis-requirements.txt (the only step that needs the
+# package index). The last line is a one-line summary.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+BIN="${1:-target/debug/aquadepth}"
+PYTHON="${PYTHON:-python3}"
+VENV=.venv-schemathesis
+REQS=scripts/schemathesis-requirements.txt
+stamp="$VENV/.pins"
+if [[ ! -x "$VENV/bin/st" || ! -f "$stamp" ]] || ! cmp -s "$stamp" "$REQS"; then
+    echo "schemathesis: installing the pinned tool into $VENV" >&2
+    rm -rf "$VENV"
+    "$PYTHON" -m venv "$VENV"
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$REQS"
+    cp "$REQS" "$stamp"
+fi
+
+work="$(mktemp -d)"
+server_pid=""
+cleanup() {
+    [[ -n "$server_pid" ]] && kill "$server_pid" 2>/dev/null && wait "$server_pid" 2>/dev/null
+    rm -rf "$work"
+}
+trap cleanup EXIT
+
+key="st-$(od -An -N8 -tx8 /dev/urandom | tr -d ' ')"
+echo "$key" >"$work/keys"
+port="$("$PYTHON" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')"
+"$BIN" serve --addr "127.0.0.1:$port" --api-keys-file "$work/keys" --log-format json \
+    >"$work/server.log" 2>&1 &
+server_pid=$!
+for _ in $(seq 1 300); do
+    if curl -fsS "http://127.0.0.1:$port/readyz" >/dev/null 2>&1; then break; fi
+    if ! kill -0 "$server_pid" 2>/dev/null; then
+        echo "schemathesis: the server exited at start:" >&2
+        cat "$work/server.log" >&2
+        exit 1
+    fi
+    sleep 0.1
+done
+
+set +e
+"$VENV/bin/st" run "http://127.0.0.1:$port/openapi.json" \
+    --header "Authorization: Bearer $key" \
+    --checks all \
+    --max-examples "${ST_MAX_EXAMPLES:-40}" \
+    --seed "${ST_SEED:-1}" \
+    --workers 1 \
+    --request-timeout 60 \
+    --no-color \
+    --report-dir "$work/report"
+rc=$?
+set -e
+if ! kill -0 "$server_pid" 2>/dev/null; then
+    echo "schemathesis: the server died during the run; its log:" >&2
+    tail -50 "$work/server.log" >&2
+    rc=1
+fi
+if ((rc == 0)); then
+    echo "schemathesis: no findings against the live OpenAPI document"
+else
+    echo "schemathesis: findings (exit $rc): the server and its OpenAPI document disagree"
+fi
+exit "$rc"
