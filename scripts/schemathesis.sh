@@ -42,7 +42,8 @@ port="$("$PYTHON" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0));
     >"$work/server.log" 2>&1 &
 server_pid=$!
 for _ in $(seq 1 300); do
-    if curl -fsS "http://127.0.0.1:$port/readyz" >/dev/null 2>&1; then break; fi
+    if "$PYTHON" -c 'import sys, urllib.request; urllib.request.urlopen(sys.argv[1], timeout=1)' \
+        "http://127.0.0.1:$port/readyz" >/dev/null 2>&1; then break; fi
     if ! kill -0 "$server_pid" 2>/dev/null; then
         echo "schemathesis: the server exited at start:" >&2
         cat "$work/server.log" >&2

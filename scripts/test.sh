@@ -2,6 +2,8 @@
 # The whole test suite, on a fresh machine: installs what is missing (ONNX Runtime from the
 # onnxruntime wheel, cargo-nextest, the deployment linters), then runs every test and prints
 # the test runner's summary.
+# Order: deployment linters, schemathesis against a live server, then every Rust test
+# (nextest's summary), then the doctests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -10,6 +12,10 @@ command -v cargo-nextest >/dev/null 2>&1 || cargo install cargo-nextest --locked
 
 # Deployment files: hadolint, yamllint and Kubernetes schema validation (no Docker engine needed).
 scripts/check-deploy.sh
+
+# The live API against its own OpenAPI document (schemathesis, auth on, bounded, fixed seed).
+cargo build --bin aquadepth
+scripts/schemathesis.sh target/debug/aquadepth
 
 cargo nextest run --no-fail-fast
 cargo test --doc --quiet
