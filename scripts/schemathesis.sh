@@ -59,6 +59,7 @@ set +e
     --max-examples "${ST_MAX_EXAMPLES:-40}" \
     --seed "${ST_SEED:-1}" \
     --workers 1 \
+    --generation-database none \
     --request-timeout 60 \
     --no-color \
     --report-dir "$work/report"
