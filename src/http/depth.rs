@@ -56,15 +56,17 @@ pub struct DepthQuery {
     /// Enhancement applied before the model: a method name or `none` (default `fusion`).
     #[param(value_type = Option<MethodName>)]
     pub enhance: Option<String>,
-    /// Gaussian σ of the enhancement's unsharp step (default 2.0).
-    #[param(minimum = 0.0)]
+    /// Gaussian σ of the enhancement's unsharp step (default 2.0; 0 ≤ σ ≤ 64).
+    #[param(minimum = 0.0, maximum = 64.0)]
     pub sigma: Option<f32>,
     /// Refinement: guided filter (default) or none.
     #[param(value_type = Option<RefineName>)]
     pub refine: Option<String>,
-    /// Guided-filter radius in pixels at the model's resolution (default 4).
+    /// Guided-filter radius in pixels at the model's resolution (default 4; at most 1024).
+    #[param(minimum = 0, maximum = 1024)]
     pub gf_radius: Option<u32>,
-    /// Guided-filter regularisation ε (default 0.01).
+    /// Guided-filter regularisation ε (default 0.01; finite, > 0).
+    #[param(exclusive_minimum = 0.0)]
     pub gf_eps: Option<f32>,
     /// Encoding; overrides `Accept` (default `png16`).
     #[param(value_type = Option<DepthFormatName>)]

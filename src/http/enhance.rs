@@ -42,8 +42,8 @@ pub struct EnhanceQuery {
     /// Where the pipeline stops (default `fusion`).
     #[param(value_type = Option<MethodName>)]
     pub method: Option<String>,
-    /// Gaussian σ of the unsharp step (default 2.0; finite, ≥ 0).
-    #[param(minimum = 0.0, example = 2.0)]
+    /// Gaussian σ of the unsharp step (default 2.0; finite, 0 ≤ σ ≤ 64).
+    #[param(minimum = 0.0, maximum = 64.0, example = 2.0)]
     pub sigma: Option<f32>,
     /// Compensate the blue channel too (default true).
     pub compensate_blue: Option<bool>,
