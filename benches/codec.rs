@@ -112,7 +112,7 @@ fn benches(c: &mut Criterion) {
     g.finish();
 
     let mut g = c.benchmark_group("depth_640x480");
-    for f in DepthFormat::ALL {
+    for &f in DepthFormat::ALL {
         let bytes = encode_depth(&depth, f, 10.0).unwrap();
         eprintln!("depth {f}: {} bytes", bytes.len());
         g.bench_function(format!("encode_{f}"), |b| {

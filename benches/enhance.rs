@@ -24,7 +24,7 @@ fn methods(c: &mut Criterion) {
     let img = synthetic::example_frame(640, 480);
     let mut g = c.benchmark_group("enhance_640x480");
     g.throughput(Throughput::Elements(640 * 480));
-    for m in Method::ALL {
+    for &m in Method::ALL {
         g.bench_function(m.name(), |b| {
             b.iter(|| enhance(black_box(&img), &params(m)).unwrap())
         });

@@ -17,6 +17,7 @@ pub mod error;
 pub mod eval;
 pub mod http;
 pub mod memory;
+pub mod names;
 pub mod pipeline;
 
 pub use error::ErrorKind;

@@ -42,7 +42,6 @@ use bytes::Bytes;
 use image::RgbImage;
 use std::fmt;
 use std::path::PathBuf;
-use std::str::FromStr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -52,8 +51,23 @@ pub use crate::engine::CpuPool;
 pub const PRIOR: &str = "prior";
 
 /// Refinement of the model's map.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase", parse_err_ty = Error, parse_err_fn = unknown_refine)]
 pub enum Refine {
     /// Guided filter with the `I` channel as guide (default).
     #[default]
@@ -64,35 +78,35 @@ pub enum Refine {
 
 impl Refine {
     pub fn name(self) -> &'static str {
-        match self {
-            Refine::Guided => "guided",
-            Refine::None => "none",
-        }
+        self.into()
     }
 }
 
-impl FromStr for Refine {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "guided" => Ok(Refine::Guided),
-            "none" => Ok(Refine::None),
-            _ => Err(Error::bad_parameter(format!(
-                "unknown refine '{s}' (expected guided or none)"
-            ))),
-        }
-    }
-}
-
-impl fmt::Display for Refine {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
+fn unknown_refine(s: &str) -> Error {
+    Error::bad_parameter(format!(
+        "unknown refine '{s}' (expected {})",
+        crate::names::or_list::<Refine>()
+    ))
 }
 
 /// Size of the returned map.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase", parse_err_ty = Error, parse_err_fn = unknown_size)]
 pub enum OutputSize {
     /// The uploaded image's size (default).
     #[default]
@@ -103,30 +117,15 @@ pub enum OutputSize {
 
 impl OutputSize {
     pub fn name(self) -> &'static str {
-        match self {
-            OutputSize::Input => "input",
-            OutputSize::Model => "model",
-        }
+        self.into()
     }
 }
 
-impl FromStr for OutputSize {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "input" => Ok(OutputSize::Input),
-            "model" => Ok(OutputSize::Model),
-            _ => Err(Error::bad_parameter(format!(
-                "unknown size '{s}' (expected input or model)"
-            ))),
-        }
-    }
-}
-
-impl fmt::Display for OutputSize {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
+fn unknown_size(s: &str) -> Error {
+    Error::bad_parameter(format!(
+        "unknown size '{s}' (expected {})",
+        crate::names::or_list::<OutputSize>()
+    ))
 }
 
 /// Options of a depth request (SPEC §2, §4 `/depth` query).

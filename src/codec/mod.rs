@@ -44,7 +44,6 @@ pub use encode::{JPEG_QUALITY, PNG_COMPRESSION, PNG_FILTER};
 pub const DEFAULT_GT_SCALE: f64 = 1.0 / 65535.0;
 
 use std::path::Path;
-use std::str::FromStr;
 
 use crate::depth::DepthMap;
 use image::RgbImage;
@@ -110,21 +109,45 @@ impl From<CodecError> for crate::error::Error {
     }
 }
 
-/// Output image formats of `/enhance`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// Output image formats of `/enhance` (names case-insensitive; `jpg` is accepted for `jpeg`).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(
+    serialize_all = "lowercase",
+    ascii_case_insensitive,
+    parse_err_ty = CodecError,
+    parse_err_fn = unknown_image_format
+)]
 pub enum ImageFormat {
     Png,
+    #[strum(to_string = "jpeg", serialize = "jpg")]
     Jpeg,
+}
+
+fn unknown_image_format(s: &str) -> CodecError {
+    CodecError::BadParameter(format!(
+        "unknown image format {s:?}: expected one of {}",
+        crate::names::comma_list::<ImageFormat>()
+    ))
 }
 
 impl ImageFormat {
     /// The name used in query strings and flags.
     pub fn name(self) -> &'static str {
-        match self {
-            ImageFormat::Png => "png",
-            ImageFormat::Jpeg => "jpeg",
-        }
+        self.into()
     }
 
     /// The MIME type of the encoded bytes.
@@ -169,28 +192,29 @@ impl ImageFormat {
     }
 }
 
-impl FromStr for ImageFormat {
-    type Err = CodecError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "png" => Ok(ImageFormat::Png),
-            "jpeg" | "jpg" => Ok(ImageFormat::Jpeg),
-            _ => Err(CodecError::BadParameter(format!(
-                "unknown image format {s:?}: expected one of png, jpeg"
-            ))),
-        }
-    }
-}
-
-impl std::fmt::Display for ImageFormat {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// Depth encodings (SPEC §2 table).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// Depth encodings (SPEC §2 table; names case-insensitive).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(
+    serialize_all = "lowercase",
+    ascii_case_insensitive,
+    parse_err_ty = CodecError,
+    parse_err_fn = unknown_depth_format
+)]
 pub enum DepthFormat {
     Png16,
     Exr,
@@ -198,23 +222,20 @@ pub enum DepthFormat {
     Colormap,
 }
 
+fn unknown_depth_format(s: &str) -> CodecError {
+    CodecError::BadParameter(format!(
+        "unknown depth format {s:?}: expected one of {}",
+        crate::names::comma_list::<DepthFormat>()
+    ))
+}
+
 impl DepthFormat {
     /// Every format, in the order error messages list them.
-    pub const ALL: [DepthFormat; 4] = [
-        DepthFormat::Png16,
-        DepthFormat::Exr,
-        DepthFormat::Npy,
-        DepthFormat::Colormap,
-    ];
+    pub const ALL: &'static [DepthFormat] = <DepthFormat as strum::VariantArray>::VARIANTS;
 
     /// The name used in query strings and flags.
     pub fn name(self) -> &'static str {
-        match self {
-            DepthFormat::Png16 => "png16",
-            DepthFormat::Exr => "exr",
-            DepthFormat::Npy => "npy",
-            DepthFormat::Colormap => "colormap",
-        }
+        self.into()
     }
 
     /// The MIME type of the encoded bytes.
@@ -245,27 +266,6 @@ impl DepthFormat {
             "npy" => Some(DepthFormat::Npy),
             _ => None,
         }
-    }
-}
-
-impl FromStr for DepthFormat {
-    type Err = CodecError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let lower = s.to_ascii_lowercase();
-        DepthFormat::ALL
-            .into_iter()
-            .find(|f| f.name() == lower)
-            .ok_or_else(|| {
-                CodecError::BadParameter(format!(
-                    "unknown depth format {s:?}: expected one of png16, exr, npy, colormap"
-                ))
-            })
-    }
-}
-
-impl std::fmt::Display for DepthFormat {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
     }
 }
 

@@ -63,7 +63,9 @@ pub enum InputSpace {
 }
 
 /// What the values of a depth map mean (SPEC §2, output convention).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Convention {
     /// Relative, unitless, larger = nearer (UDepth and the prior).

@@ -40,12 +40,26 @@ use whitebalance::{PairLuts, WhiteBalance};
 /// only averages a frame towards its mean, and an unbounded σ would let one request buy
 /// unbounded CPU time.
 pub const MAX_SIGMA: f32 = 64.0;
-use std::fmt;
-use std::str::FromStr;
 
 /// Where the pipeline stops (SPEC §1 table).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase", parse_err_ty = EnhanceError, parse_err_fn = unknown_method)]
 pub enum Method {
     None,
     Compensate,
@@ -56,40 +70,18 @@ pub enum Method {
 }
 
 impl Method {
-    pub const ALL: [Method; 6] = [
-        Method::None,
-        Method::Compensate,
-        Method::Whitebalance,
-        Method::Ghe,
-        Method::Unsharp,
-        Method::Fusion,
-    ];
+    /// Every method, in pipeline order.
+    pub const ALL: &'static [Method] = <Method as strum::VariantArray>::VARIANTS;
 
     pub fn name(self) -> &'static str {
-        match self {
-            Method::None => "none",
-            Method::Compensate => "compensate",
-            Method::Whitebalance => "whitebalance",
-            Method::Ghe => "ghe",
-            Method::Unsharp => "unsharp",
-            Method::Fusion => "fusion",
-        }
+        self.into()
     }
 }
 
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = EnhanceError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Method::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| EnhanceError::UnknownMethod(s.to_string()))
+fn unknown_method(s: &str) -> EnhanceError {
+    EnhanceError::UnknownMethod {
+        name: s.to_owned(),
+        expected: crate::names::comma_list::<Method>(),
     }
 }
 
@@ -119,10 +111,8 @@ impl Default for EnhanceParams {
 /// Invalid enhancement parameters.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EnhanceError {
-    #[error(
-        "unknown enhancement method '{0}' (expected one of none, compensate, whitebalance, ghe, unsharp, fusion)"
-    )]
-    UnknownMethod(String),
+    #[error("unknown enhancement method '{name}' (expected one of {expected})")]
+    UnknownMethod { name: String, expected: String },
     #[error("sigma must be a finite number in [0, 64], got {0}")]
     InvalidSigma(f32),
     #[error("alpha must lie in (0, 0.5), got {0}")]

@@ -5,12 +5,26 @@
 use super::EvalError;
 use crate::depth::Convention;
 use serde::{Deserialize, Serialize};
-use std::fmt;
-use std::str::FromStr;
 
 /// Requested alignment (`align`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    Default,
+    utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::Display,
+    strum::VariantNames,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case", parse_err_ty = EvalError, parse_err_fn = unknown_align)]
 pub enum Align {
     /// Score the prediction as it is (an inverse-relative one is only inverted).
     None,
@@ -24,15 +38,8 @@ pub enum Align {
 }
 
 impl Align {
-    pub const ALL: [Align; 4] = [Align::None, Align::Median, Align::ScaleShift, Align::Auto];
-
     pub fn name(self) -> &'static str {
-        match self {
-            Align::None => "none",
-            Align::Median => "median",
-            Align::ScaleShift => "scale-shift",
-            Align::Auto => "auto",
-        }
+        self.into()
     }
 
     /// What `auto` means for a prediction of `convention`; other values are returned as is.
@@ -45,24 +52,11 @@ impl Align {
     }
 }
 
-impl fmt::Display for Align {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Align {
-    type Err = EvalError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Align::ALL
-            .into_iter()
-            .find(|a| a.name() == s)
-            .ok_or_else(|| {
-                EvalError::BadOption(format!(
-                    "unknown align '{s}' (expected one of none, median, scale-shift, auto)"
-                ))
-            })
-    }
+fn unknown_align(s: &str) -> EvalError {
+    EvalError::BadOption(format!(
+        "unknown align '{s}' (expected one of {})",
+        crate::names::comma_list::<Align>()
+    ))
 }
 
 /// The space an alignment is fitted and applied in.

@@ -8,42 +8,13 @@ use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 
-use super::enhance::{MethodName, server_timing};
+use super::enhance::server_timing;
 use super::input::{ImageUpload, negotiate};
 use super::problem::ApiError;
 use super::state::AppState;
 use crate::codec::DepthFormat;
 use crate::enhance::{EnhanceParams, Method};
 use crate::pipeline::{DepthOptions, OutputSize, Refine};
-
-/// Depth encodings.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "lowercase")]
-#[allow(dead_code)]
-pub enum DepthFormatName {
-    Png16,
-    Exr,
-    Npy,
-    Colormap,
-}
-
-/// Refinement choices.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "lowercase")]
-#[allow(dead_code)]
-pub enum RefineName {
-    Guided,
-    None,
-}
-
-/// Output size choices.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "lowercase")]
-#[allow(dead_code)]
-pub enum SizeName {
-    Input,
-    Model,
-}
 
 /// Query of `POST /depth`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
@@ -54,13 +25,13 @@ pub struct DepthQuery {
     #[param(example = "prior")]
     pub model: Option<String>,
     /// Enhancement applied before the model: a method name or `none` (default `fusion`).
-    #[param(value_type = Option<MethodName>)]
+    #[param(value_type = Option<Method>)]
     pub enhance: Option<String>,
     /// Gaussian σ of the enhancement's unsharp step (default 2.0; 0 ≤ σ ≤ 64).
     #[param(minimum = 0.0, maximum = 64.0)]
     pub sigma: Option<f32>,
     /// Refinement: guided filter (default) or none.
-    #[param(value_type = Option<RefineName>)]
+    #[param(value_type = Option<Refine>)]
     pub refine: Option<String>,
     /// Guided-filter radius in pixels at the model's resolution (default 4; at most 1024).
     #[param(minimum = 0, maximum = 1024)]
@@ -69,10 +40,10 @@ pub struct DepthQuery {
     #[param(exclusive_minimum = 0.0)]
     pub gf_eps: Option<f32>,
     /// Encoding; overrides `Accept` (default `png16`).
-    #[param(value_type = Option<DepthFormatName>)]
+    #[param(value_type = Option<DepthFormat>)]
     pub format: Option<String>,
     /// `input` (default: the uploaded image's size) or `model` (the model's native output size).
-    #[param(value_type = Option<SizeName>)]
+    #[param(value_type = Option<OutputSize>)]
     pub size: Option<String>,
 }
 

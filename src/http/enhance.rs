@@ -12,35 +12,13 @@ use super::state::AppState;
 use crate::codec::ImageFormat;
 use crate::enhance::{EnhanceParams, Method};
 
-/// Enhancement methods, as the query accepts them (documentation of [`Method`]).
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "lowercase")]
-#[allow(dead_code)]
-pub enum MethodName {
-    None,
-    Compensate,
-    Whitebalance,
-    Ghe,
-    Unsharp,
-    Fusion,
-}
-
-/// Output formats of `/enhance`.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "lowercase")]
-#[allow(dead_code)]
-pub enum ImageFormatName {
-    Png,
-    Jpeg,
-}
-
 /// Query of `POST /enhance`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EnhanceQuery {
     /// Where the pipeline stops (default `fusion`).
-    #[param(value_type = Option<MethodName>)]
+    #[param(value_type = Option<Method>)]
     pub method: Option<String>,
     /// Gaussian σ of the unsharp step (default 2.0; finite, 0 ≤ σ ≤ 64).
     #[param(minimum = 0.0, maximum = 64.0, example = 2.0)]
@@ -48,7 +26,7 @@ pub struct EnhanceQuery {
     /// Compensate the blue channel too (default true).
     pub compensate_blue: Option<bool>,
     /// Output format; overrides `Accept` (default `png`).
-    #[param(value_type = Option<ImageFormatName>)]
+    #[param(value_type = Option<ImageFormat>)]
     pub format: Option<String>,
 }
 

@@ -12,7 +12,6 @@ use axum::extract::{Query, Request, State};
 use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
-use super::enhance::MethodName;
 use super::input::{multipart_parts, parse_opt, require_multipart};
 use super::problem::ApiError;
 use super::state::AppState;
@@ -22,26 +21,6 @@ use crate::enhance::{EnhanceParams, Method};
 use crate::error::Error;
 use crate::eval::{self, Align, EvalOptions, Evaluation};
 use crate::pipeline::{DepthOptions, OutputSize};
-
-/// Alignment choices.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "kebab-case")]
-#[allow(dead_code)]
-pub enum AlignName {
-    None,
-    Median,
-    ScaleShift,
-    Auto,
-}
-
-/// Prediction conventions.
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "kebab-case")]
-#[allow(dead_code)]
-pub enum ConventionName {
-    Metric,
-    InverseRelative,
-}
 
 /// Default `gt_scale`/`pred_scale` for 16-bit PNGs (SPEC §3).
 pub const DEFAULT_PNG16_SCALE: f64 = 1.0 / 65535.0;
@@ -53,7 +32,7 @@ pub const DEFAULT_PNG16_SCALE: f64 = 1.0 / 65535.0;
 pub struct EvaluateQuery {
     /// Alignment before scoring (default `auto`: `none` for metric predictions, least-squares scale and shift in
     /// inverse-depth space for inverse-relative ones).
-    #[param(value_type = Option<AlignName>)]
+    #[param(value_type = Option<Align>)]
     pub align: Option<String>,
     /// Ground truth at or below this is invalid; the prediction is clipped up to it (default 0.001).
     #[param(example = 0.001)]
@@ -61,12 +40,12 @@ pub struct EvaluateQuery {
     /// Ground truth at or above this is invalid; the prediction is clipped down to it (default: no bound).
     pub max_depth: Option<f64>,
     /// Convention of an uploaded `prediction` (default `metric`). Ignored with `image`: the model's convention is used.
-    #[param(value_type = Option<ConventionName>)]
+    #[param(value_type = Option<Convention>)]
     pub pred_convention: Option<String>,
     /// With `image`: the model to predict with (default: the configured default model).
     pub model: Option<String>,
     /// With `image`: the enhancement before the model (default `fusion`). Ignored when `compare` is given.
-    #[param(value_type = Option<MethodName>)]
+    #[param(value_type = Option<Method>)]
     pub enhance: Option<String>,
     /// With `image`: comma-separated enhancement methods, one result per method (e.g. `none,ghe,unsharp,fusion`).
     #[param(example = "none,ghe,unsharp,fusion")]

@@ -202,7 +202,7 @@ fn colormap_of_a_constant_map_is_the_colour_for_zero() {
 
 #[test]
 fn empty_maps_are_not_encoded() {
-    for f in DepthFormat::ALL {
+    for &f in DepthFormat::ALL {
         let e = err_of(encode_depth(&DepthMap::new(0, 5, vec![]), f, 1.0));
         assert!(matches!(e, CodecError::Unusable(_)), "{f}: {e:?}");
     }

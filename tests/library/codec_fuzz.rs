@@ -31,7 +31,7 @@ fn seeds() -> Vec<Vec<u8>> {
     rgba16.write_to(&mut c, image::ImageFormat::Png).unwrap();
     out.push(c.into_inner());
     let m = DepthMap::new(12, 9, (0..108).map(|i| i as f32 * 0.01).collect());
-    for f in DepthFormat::ALL {
+    for &f in DepthFormat::ALL {
         out.push(encode_depth(&m, f, 2.0).unwrap());
     }
     let mut c = Cursor::new(Vec::new());

@@ -67,10 +67,15 @@ fn probing_another_shared_library_is_a_clear_error() {
     assert!(err.to_string().contains("OrtGetApiBase"), "{err}");
 }
 
-/// Runs `test` of this binary again in a child process with ORT_DYLIB_PATH set to `dylib`.
+/// Runs `test` (a test of this module) again in a child process with ORT_DYLIB_PATH set to
+/// `dylib`. Tests are named by their module path inside the test binary.
 fn in_child(test: &str, dylib: &str) {
+    let name = format!(
+        "{}::{test}",
+        module_path!().split_once("::").map_or("", |(_, m)| m)
+    );
     let out = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", test, "--nocapture", "--test-threads=1"])
+        .args(["--exact", &name, "--nocapture", "--test-threads=1"])
         .env(CHILD, "1")
         .env("ORT_DYLIB_PATH", dylib)
         .output()

@@ -339,7 +339,7 @@ fn pooled_runs_are_identical_to_single_threaded_ones() {
             .num_threads(threads)
             .build()
             .unwrap();
-        for m in Method::ALL {
+        for &m in Method::ALL {
             for sigma in [0.0, 1.3, 2.0] {
                 let p = EnhanceParams {
                     method: m,
@@ -394,7 +394,7 @@ fn invalid_parameters_are_errors() {
     }
     let err = "sharpen".parse::<Method>().unwrap_err();
     assert!(err.to_string().contains("sharpen") && err.to_string().contains("fusion"));
-    for m in Method::ALL {
+    for &m in Method::ALL {
         assert_eq!(m.name().parse::<Method>().unwrap(), m);
     }
 }
@@ -405,7 +405,7 @@ fn tiny_and_empty_images_work() {
         let img = RgbImage::from_fn(w, h, |x, y| {
             Rgb([(40 * x + 7) as u8, (30 * y + 90) as u8, 200])
         });
-        for m in Method::ALL {
+        for &m in Method::ALL {
             let out = enhance(&img, &params(m)).unwrap();
             assert_eq!(out.dimensions(), (w, h), "{m}");
         }
