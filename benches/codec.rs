@@ -3,13 +3,18 @@
 //! and reader. The frame is a synthetic underwater scene (clean texture seen through water,
 //! I = J·exp(−β z) + B·(1 − exp(−β z)), plus sensor noise) so PNG sees photo-like entropy.
 //!
-//! `cargo bench --bench codec`
+//! With `CODEC_BENCH_FRAME=path/to/real/frame` it also measures, on the prior + guided map of
+//! that frame (what `/depth` encodes by default), the EXR compressions and PNG row filters the
+//! depth encoders were chosen from, printing each one's size.
+//!
+//! `cargo bench --bench codec` (`CODEC_BENCH_FRAME=../shared/data/flsea-dev/rgb/0003.tiff
+//! cargo bench --bench codec -- alternatives`)
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use aquadepth::codec::{
-    DEFAULT_GT_SCALE, DecodeLimits, DepthFormat, ImageFormat, decode_depth, decode_rgb8,
+    DEFAULT_GT_SCALE, DecodeLimits, DepthFormat, DepthMeta, ImageFormat, decode_depth, decode_rgb8,
     encode_depth, encode_image,
 };
 use aquadepth::depth::DepthMap;
@@ -113,14 +118,139 @@ fn benches(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("depth_640x480");
     for f in DepthFormat::ALL {
-        let bytes = encode_depth(&depth, f, 10.0).unwrap();
+        let bytes = encode_depth(&depth, f, &DepthMeta::inverse_relative("test", 10.0)).unwrap();
         eprintln!("depth {f}: {} bytes", bytes.len());
         g.bench_function(format!("encode_{f}"), |b| {
-            b.iter(|| encode_depth(black_box(&depth), f, 10.0).unwrap())
+            b.iter(|| {
+                encode_depth(
+                    black_box(&depth),
+                    f,
+                    &DepthMeta::inverse_relative("test", 10.0),
+                )
+                .unwrap()
+            })
         });
         if f != DepthFormat::Colormap {
             g.bench_function(format!("decode_{f}"), |b| {
                 b.iter(|| decode_depth(black_box(&bytes), DEFAULT_GT_SCALE, &limits).unwrap())
+            });
+        }
+    }
+    g.finish();
+}
+
+/// EXR of `map` with `compression` over scanline blocks, as the encoder writes it otherwise.
+fn exr_with(map: &DepthMap, compression: exr::prelude::Compression) -> Vec<u8> {
+    use exr::prelude::*;
+    let channel = AnyChannel::new("Z", FlatSamples::F32(map.data.clone()));
+    let encoding = Encoding {
+        compression,
+        blocks: Blocks::ScanLines,
+        line_order: LineOrder::Increasing,
+    };
+    let layer = Layer::new(
+        (map.width as usize, map.height as usize),
+        LayerAttributes::default(),
+        encoding,
+        AnyChannels::sort(SmallVec::from_vec(vec![channel])),
+    );
+    let mut out = std::io::Cursor::new(Vec::new());
+    Image::from_layer(layer)
+        .write()
+        .non_parallel()
+        .to_buffered(&mut out)
+        .unwrap();
+    out.into_inner()
+}
+
+/// PNG of raw samples with `filter` and the project's DEFLATE setting.
+fn png_filtered(
+    data: &[u8],
+    w: u32,
+    h: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    filter: png::Filter,
+) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    enc.set_deflate_compression(aquadepth::codec::PNG_COMPRESSION);
+    enc.set_filter(filter);
+    let mut wr = enc.write_header().unwrap();
+    wr.write_image_data(data).unwrap();
+    wr.finish().unwrap();
+    out
+}
+
+fn alternatives(c: &mut Criterion) {
+    let Ok(path) = std::env::var("CODEC_BENCH_FRAME") else {
+        return;
+    };
+    aquadepth::memory::retain_freed_memory();
+    let img = aquadepth::codec::read_rgb8_file(&path, &DecodeLimits::default()).unwrap();
+    let (raw, guide) = aquadepth::depth::prior::prior_and_luma(&img);
+    let map = aquadepth::depth::guided::guided_filter(&guide, &raw, Default::default()).unwrap();
+    let (w, h) = (map.width, map.height);
+    let mut g = c.benchmark_group(format!("alternatives_{w}x{h}"));
+    use exr::prelude::Compression as C;
+    for (name, comp) in [
+        ("exr_none", C::Uncompressed),
+        ("exr_rle", C::RLE),
+        ("exr_zip1", C::ZIP1),
+        ("exr_zip16", C::ZIP16),
+        ("exr_piz", C::PIZ),
+    ] {
+        eprintln!("{name}: {} bytes", exr_with(&map, comp).len());
+        g.bench_function(name, |b| b.iter(|| exr_with(black_box(&map), comp)));
+    }
+    // png16 and colormap samples exactly as the encoders make them.
+    let scale = aquadepth::codec::Png16Scale::FullScale(1.0);
+    let be: Vec<u8> = map
+        .data
+        .iter()
+        .flat_map(|&d| scale.level(d).to_be_bytes())
+        .collect();
+    let cmap = encode_depth(
+        &map,
+        DepthFormat::Colormap,
+        &DepthMeta::inverse_relative("bench", 1.0),
+    )
+    .unwrap();
+    let rgb = image::load_from_memory(&cmap)
+        .unwrap()
+        .into_rgb8()
+        .into_raw();
+    let frame = img.as_raw().clone();
+    use png::{BitDepth, ColorType, Filter};
+    for (fname, filter) in [
+        ("none", Filter::NoFilter),
+        ("sub", Filter::Sub),
+        ("up", Filter::Up),
+        ("avg", Filter::Avg),
+        ("paeth", Filter::Paeth),
+        ("adaptive", Filter::Adaptive),
+    ] {
+        for (what, data, color, depth, iw, ih) in [
+            ("png16", &be, ColorType::Grayscale, BitDepth::Sixteen, w, h),
+            ("colormap", &rgb, ColorType::Rgb, BitDepth::Eight, w, h),
+            (
+                "frame_rgb",
+                &frame,
+                ColorType::Rgb,
+                BitDepth::Eight,
+                img.width(),
+                img.height(),
+            ),
+        ] {
+            let name = format!("{what}_{fname}");
+            eprintln!(
+                "{name}: {} bytes",
+                png_filtered(data, iw, ih, color, depth, filter).len()
+            );
+            g.bench_function(&name, |b| {
+                b.iter(|| png_filtered(black_box(data), iw, ih, color, depth, filter))
             });
         }
     }
@@ -133,6 +263,6 @@ criterion_group! {
         .sample_size(30)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2));
-    targets = benches
+    targets = benches, alternatives
 }
 criterion_main!(group);

@@ -227,6 +227,25 @@ pub struct DepthInfo {
     pub refine: Refine,
 }
 
+impl DepthInfo {
+    /// The description the encoders write into the file: convention, model, enhancement,
+    /// refinement, and the png16 scale (full scale `range_max` for relative maps, millimetres
+    /// for metric ones).
+    pub fn meta(&self) -> codec::DepthMeta {
+        let png16 = match self.convention {
+            Convention::InverseRelative => codec::Png16Scale::FullScale(self.range_max),
+            Convention::Metric => codec::Png16Scale::PerCount(codec::METRIC_PNG16_METRES_PER_COUNT),
+        };
+        codec::DepthMeta {
+            convention: self.convention,
+            model: self.model.clone(),
+            enhance: Some(self.enhance.name().to_string()),
+            refine: Some(self.refine.name().to_string()),
+            png16,
+        }
+    }
+}
+
 /// A depth map with its description and timings.
 #[derive(Debug, Clone)]
 pub struct Prediction {
@@ -516,11 +535,11 @@ impl Services {
             info,
             mut timings,
         } = p;
-        let range_max = info.range_max;
+        let meta = info.meta();
         let ((bytes, encode), queue) = self
             .on_cpu(move || {
                 let t = Instant::now();
-                let bytes = codec::encode_depth(&map, format, range_max)?;
+                let bytes = codec::encode_depth(&map, format, &meta)?;
                 Ok((bytes, t.elapsed()))
             })
             .await?;
@@ -558,7 +577,7 @@ impl Services {
                 } = native_prior(&img, &opts)?;
                 timings.decode = decode;
                 let t = Instant::now();
-                let bytes = codec::encode_depth(&map, format, info.range_max)?;
+                let bytes = codec::encode_depth(&map, format, &info.meta())?;
                 timings.encode = t.elapsed();
                 Ok((bytes, info, timings))
             })

@@ -140,7 +140,7 @@ fn bombs_are_refused_without_allocating_their_pixels() {
         let mut e = aquadepth::codec::encode_depth(
             &aquadepth::depth::DepthMap::new(4, 4, vec![1.0; 16]),
             DepthFormat::Exr,
-            1.0,
+            &aquadepth::codec::DepthMeta::inverse_relative("test", 1.0),
         )
         .unwrap();
         let key = b"dataWindow\0box2i\0";

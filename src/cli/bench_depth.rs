@@ -4,7 +4,7 @@
 //! work before the model), `queue_ms`, `infer_ms` (the model: the native prior, or the ONNX
 //! session run), `postprocess_ms` (refinement + resize), `encode_ms`, and `total_ms` (the
 //! wall time of the whole call, so it also holds the pools' hand-offs), plus the image size,
-//! model and settings. Each stage's median is taken on its own, so the medians need not add up
+//! model and settings, and `bytes` (the size of the encoded map). Each stage's median is taken on its own, so the medians need not add up
 //! to `total_ms`.
 
 use super::depth::{ModelArgs, depth_once, runtime};
@@ -64,6 +64,7 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
     }
     let mut stages: [Vec<Duration>; 8] = Default::default();
     let mut info = None;
+    let mut bytes_out = 0usize;
     for _ in 0..args.frames {
         let t = Instant::now();
         let out = depth_once(&rt, &services, bytes.clone(), &opts, args.format)?;
@@ -81,6 +82,7 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         ]) {
             v.push(d);
         }
+        bytes_out = out.bytes.len();
         info = Some(out.info);
     }
     let info = info.expect("at least one frame");
@@ -114,6 +116,7 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         "infer_ms": infer,
         "postprocess_ms": postprocess,
         "encode_ms": encode,
+        "bytes": bytes_out,
         "total_ms": total,
     });
     println!("{line}");

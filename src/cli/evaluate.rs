@@ -5,7 +5,8 @@
 //! All the mathematics is `crate::eval`; this file only reads files, runs the pipeline and
 //! prints.
 
-use crate::codec::{self, DecodeLimits};
+use super::UsageError;
+use crate::codec::{self, CodecError, DecodeLimits, DepthReadOptions};
 use crate::depth::Convention;
 use crate::engine::PoolConfig;
 use crate::enhance::{EnhanceParams, Method};
@@ -31,8 +32,8 @@ pub enum TableFormat {
                   Dataset:   aquadepth evaluate --images DIR --gt DIR [--model prior] [--compare none,ghe,...]"
 )]
 pub struct EvaluateArgs {
-    /// Predicted depth file (one-pair mode): 16-bit PNG (× --pred-scale), 8-bit PNG, float32
-    /// TIFF, OpenEXR or .npy.
+    /// Predicted depth file (one-pair mode): float32 TIFF, OpenEXR, .npy, or an integer PNG
+    /// (aquadepth's png16 outputs state their scale and convention; others need --pred-scale).
     #[arg(long, conflicts_with_all = ["images", "model", "compare", "format"])]
     pub pred: Option<PathBuf>,
 
@@ -54,9 +55,10 @@ pub struct EvaluateArgs {
     pub align: Align,
 
     /// What the prediction file's values mean (one-pair mode): metric | inverse-relative.
-    /// In dataset mode the model states it.
-    #[arg(long, default_value = "metric", value_parser = parse_conv)]
-    pub pred_convention: Convention,
+    /// Default: what the file's own aquadepth metadata says, else metric; a value that
+    /// contradicts the metadata is an error. In dataset mode the model states it.
+    #[arg(long, value_parser = parse_conv)]
+    pub pred_convention: Option<Convention>,
 
     /// Ground truth at or below this is invalid; predictions are clipped up to it.
     #[arg(long, default_value_t = 1e-3)]
@@ -67,13 +69,15 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub max_depth: Option<f64>,
 
-    /// Scale of 16-bit PNG ground truth (metres per unit).
-    #[arg(long, default_value_t = 1.0 / 65535.0)]
-    pub gt_scale: f64,
+    /// Metres per count of integer ground truth (8/16-bit PNG, TIFF, .npy): 0.001 for
+    /// millimetres, 0.00390625 (1/256) for KITTI-style files. Required for such files.
+    #[arg(long)]
+    pub gt_scale: Option<f64>,
 
-    /// Scale of a 16-bit PNG prediction (the `X-Depth-Scale` of a png16 depth response).
-    #[arg(long, default_value_t = 1.0 / 65535.0)]
-    pub pred_scale: f64,
+    /// Depth per count of an integer prediction without aquadepth metadata (aquadepth's
+    /// png16 outputs state theirs; a value that contradicts it is an error).
+    #[arg(long)]
+    pub pred_scale: Option<f64>,
 
     /// Depth model for dataset mode: `prior` (default, the native domain projection),
     /// `prior-onnx` (its embedded ONNX graph), or an ONNX model folder / manifest file.
@@ -120,14 +124,16 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         align: args.align,
         min_depth: args.min_depth,
         max_depth: args.max_depth.unwrap_or(f64::INFINITY),
-        pred_convention: args.pred_convention,
+        pred_convention: args.pred_convention.unwrap_or(Convention::Metric),
     };
     opts.validate()?;
     for (name, s) in [
         ("--gt-scale", args.gt_scale),
         ("--pred-scale", args.pred_scale),
     ] {
-        if !(s.is_finite() && s > 0.0) {
+        if let Some(s) = s
+            && !(s.is_finite() && s > 0.0)
+        {
             bail!("{name} must be a finite number > 0, got {s}");
         }
     }
@@ -161,16 +167,49 @@ fn read(path: &Path, what: &str) -> anyhow::Result<Vec<u8>> {
     std::fs::read(path).with_context(|| format!("cannot read {what} {}", path.display()))
 }
 
+/// How ground truth is read: at `--gt-scale` if integer, and it must be metric.
+fn gt_options(args: &EvaluateArgs) -> DepthReadOptions<'static> {
+    DepthReadOptions {
+        scale: args.gt_scale,
+        scale_param: "--gt-scale",
+        convention: Some(Convention::Metric),
+        convention_param: "ground truth (which must be metric depth)",
+    }
+}
+
+/// A missing or contradicting parameter is the command line's fault (exit 2); any other
+/// read error is the file's.
+fn read_error(e: CodecError, what: String) -> anyhow::Error {
+    match e {
+        CodecError::NeedsParameter(_) | CodecError::Contradicts(_) => {
+            anyhow::Error::new(UsageError(format!("{what}: {e}")))
+        }
+        other => anyhow::Error::new(other).context(what),
+    }
+}
+
 fn evaluate_pair<'a>(
     pred_path: &'a Path,
     args: &'a EvaluateArgs,
     opts: &EvalOptions,
 ) -> anyhow::Result<PairOutput<'a>> {
     let limits = DecodeLimits::default();
-    let pred = codec::decode_depth(&read(pred_path, "prediction")?, args.pred_scale, &limits)
-        .with_context(|| format!("prediction {}", pred_path.display()))?;
-    let gt = codec::decode_depth(&read(&args.gt, "ground truth")?, args.gt_scale, &limits)
-        .with_context(|| format!("ground truth {}", args.gt.display()))?;
+    let pred_opts = DepthReadOptions {
+        scale: args.pred_scale,
+        scale_param: "--pred-scale",
+        convention: args.pred_convention,
+        convention_param: "--pred-convention",
+    };
+    let pred = codec::read_depth(&read(pred_path, "prediction")?, &pred_opts, &limits)
+        .map_err(|e| read_error(e, format!("prediction {}", pred_path.display())))?;
+    let opts = &EvalOptions {
+        pred_convention: pred.convention.unwrap_or(Convention::Metric),
+        ..*opts
+    };
+    let pred = pred.map;
+    let gt = codec::read_depth(&read(&args.gt, "ground truth")?, &gt_options(args), &limits)
+        .map_err(|e| read_error(e, format!("ground truth {}", args.gt.display())))?
+        .map;
     let mask = match &args.mask {
         Some(p) => Some(
             codec::decode_mask(&read(p, "mask")?, &limits)
@@ -260,6 +299,20 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         .workers
         .unwrap_or_else(crate::config::available_cores)
         .max(1);
+    // A unit the ground truth does not state is a usage error for the whole run: find out
+    // on the first file rather than skipping every pair.
+    {
+        let first = &pairing.pairs[0].gt;
+        let bytes = read(&args.gt.join(first), "ground truth")?;
+        if let Err(e) = codec::read_depth(&bytes, &gt_options(args), &DecodeLimits::default())
+            && matches!(
+                e,
+                CodecError::NeedsParameter(_) | CodecError::Contradicts(_)
+            )
+        {
+            return Err(read_error(e, format!("ground truth {first}")));
+        }
+    }
     let (services, model) = services_for(args.model.as_deref(), workers)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -275,8 +328,9 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         };
         let img = codec::decode_rgb8(&read(images, &p.image)?, &limits)
             .map_err(|e| format!("image {}: {e}", p.image))?;
-        let gt = codec::decode_depth(&read(&args.gt, &p.gt)?, args.gt_scale, &limits)
-            .map_err(|e| format!("ground truth {}: {e}", p.gt))?;
+        let gt = codec::read_depth(&read(&args.gt, &p.gt)?, &gt_options(args), &limits)
+            .map_err(|e| format!("ground truth {}: {e}", p.gt))?
+            .map;
         Ok(Sample {
             image: Arc::new(img),
             gt,

@@ -49,7 +49,14 @@ pub enum BenchCommand {
     Depth(bench_depth::BenchDepthArgs),
 }
 
-/// Parse the command line, run the subcommand, and turn errors into a message and exit code 1.
+/// An error the user fixes by changing the command line (a missing or contradicting
+/// parameter found only once a file is read): exit code 2, like clap's own usage errors.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// Parse the command line, run the subcommand, and turn errors into a message and exit code 1
+/// (2 for a [`UsageError`]).
 pub fn main() -> ExitCode {
     crate::memory::retain_freed_memory();
     let cli = Cli::parse();
@@ -66,7 +73,11 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {err:#}");
-            ExitCode::FAILURE
+            if err.chain().any(|e| e.is::<UsageError>()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

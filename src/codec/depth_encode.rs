@@ -1,25 +1,32 @@
-//! Depth-map encodings (SPEC §2 table): png16, exr, npy, colormap.
+//! Depth-map encodings (SPEC §2 table): png16, exr, npy, colormap, each PNG/EXR carrying the
+//! map's description ([`super::meta`]).
 
 use std::io::Cursor;
 
 use exr::prelude::{
-    AnyChannel, AnyChannels, Encoding, FlatSamples, Image, Layer, LayerAttributes, SmallVec,
-    WritableImage,
+    AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+    SmallVec, Text, WritableImage,
 };
-use image::ExtendedColorType;
 
+use super::meta::{self, DepthMeta, Png16Scale};
 use super::{CodecError, DepthFormat, encode, npy};
 use crate::depth::DepthMap;
 
-/// EXR compression: ZIP over 16-scanline blocks (OpenEXR's usual lossless choice; what
-/// `exr`'s `SMALL_LOSSLESS` preset is). Lossless, so values come back bit-exact; PIZ and
-/// the lossy PXR24/B44 are not used.
-pub const EXR_ENCODING: Encoding = Encoding::SMALL_LOSSLESS;
+/// EXR compression: none, in scanline blocks. Lossless, so values come back bit-exact; a
+/// float depth map is mantissa noise to a compressor (ZIP saved 7 % for 100× the time on a
+/// 968×608 FLSea map), see `docs/benchmarks.md`.
+pub const EXR_ENCODING: Encoding = Encoding::UNCOMPRESSED;
+
+/// Row filter of png16 maps; see `docs/benchmarks.md` for the measurement.
+pub const PNG16_FILTER: png::Filter = png::Filter::Paeth;
+
+/// Row filter of colormap PNGs; see `docs/benchmarks.md` for the measurement.
+pub const COLORMAP_FILTER: png::Filter = png::Filter::Paeth;
 
 /// The png16 step in depth units per grey level: `range_max / 65535`. Reading a png16 file
 /// back with this as `gt_scale` recovers the depth (to within half a step).
 pub fn png16_scale(range_max: f32) -> f64 {
-    f64::from(range_max) / 65535.0
+    Png16Scale::FullScale(range_max).depth_per_count()
 }
 
 /// The png16 quantiser: `round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0. Ties
@@ -27,18 +34,14 @@ pub fn png16_scale(range_max: f32) -> f64 {
 /// implementation produces identical files.
 #[inline]
 pub fn png16_level(d: f32, range_max: f32) -> u16 {
-    if !d.is_finite() {
-        return 0;
-    }
-    let t = (f64::from(d) / f64::from(range_max)).clamp(0.0, 1.0);
-    (t * 65535.0).round_ties_even() as u16
+    Png16Scale::FullScale(range_max).level(d)
 }
 
 /// See [`encode_depth`](super::encode_depth).
 pub(crate) fn encode_depth(
     map: &DepthMap,
     format: DepthFormat,
-    range_max: f32,
+    meta: &DepthMeta,
 ) -> Result<Vec<u8>, CodecError> {
     let n = map.width as usize * map.height as usize;
     if n == 0 {
@@ -56,36 +59,58 @@ pub(crate) fn encode_depth(
         )));
     }
     match format {
-        DepthFormat::Png16 => png16(map, range_max),
-        DepthFormat::Exr => exr(map),
+        DepthFormat::Png16 => png16(map, meta),
+        DepthFormat::Exr => exr(map, meta),
         DepthFormat::Npy => Ok(npy::write_f32(map.height, map.width, &map.data)),
-        DepthFormat::Colormap => colormap(map),
+        DepthFormat::Colormap => colormap(map, meta),
     }
 }
 
-fn png16(map: &DepthMap, range_max: f32) -> Result<Vec<u8>, CodecError> {
-    if !(range_max.is_finite() && range_max > 0.0) {
-        return Err(CodecError::BadParameter(format!(
-            "png16 range_max must be a positive finite number, got {range_max}"
-        )));
-    }
-    // `image` takes 16-bit samples in native byte order and writes them big-endian.
+/// PNG text chunks: `Software`, then the aquadepth entries.
+fn png_text(entries: Vec<(String, String)>) -> Vec<(String, String)> {
+    let mut text = vec![("Software".to_string(), meta::software())];
+    text.extend(entries);
+    text
+}
+
+fn png16(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
+    meta.check_png16()?;
+    let scale = meta.png16;
+    // PNG stores 16-bit samples big-endian.
     let mut buf = Vec::with_capacity(map.data.len() * 2);
     for &d in &map.data {
-        buf.extend_from_slice(&png16_level(d, range_max).to_ne_bytes());
+        buf.extend_from_slice(&scale.level(d).to_be_bytes());
     }
-    encode::png(&buf, map.width, map.height, ExtendedColorType::L16)
+    encode::png(
+        &buf,
+        map.width,
+        map.height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        PNG16_FILTER,
+        &png_text(meta.entries("png16", None)),
+    )
 }
 
-fn exr(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
+fn exr(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let channel = AnyChannel::new("Z", FlatSamples::F32(map.data.clone()));
+    let mut attributes = LayerAttributes {
+        software_name: Text::new_or_none(meta::software()),
+        ..LayerAttributes::default()
+    };
+    for (k, v) in meta.entries("exr", None) {
+        // Entries are ASCII (see `meta`), so the conversion cannot fail.
+        if let (Some(k), Some(v)) = (Text::new_or_none(&k), Text::new_or_none(&v)) {
+            attributes.other.insert(k, AttributeValue::Text(v));
+        }
+    }
     let layer = Layer::new(
         (map.width as usize, map.height as usize),
-        LayerAttributes::default(),
+        attributes,
         EXR_ENCODING,
         AnyChannels::sort(SmallVec::from_vec(vec![channel])),
     );
-    let mut out = Cursor::new(Vec::with_capacity(map.data.len() * 2 + 1024));
+    let mut out = Cursor::new(Vec::with_capacity(map.data.len() * 4 + 4096));
     // Single-threaded: request work already runs on a bounded CPU pool sized to the cores.
     Image::from_layer(layer)
         .write()
@@ -106,8 +131,8 @@ fn inferno_lut() -> [[u8; 3]; 256] {
 }
 
 /// Inferno over the map's own finite min..max (min → the dark end). A constant map, and
-/// every non-finite pixel, gets the colour for 0.
-fn colormap(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
+/// every non-finite pixel, gets the colour for 0. The text chunks state the colour scale.
+fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let lut = inferno_lut();
     let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
     let span = f64::from(hi) - f64::from(lo);
@@ -122,7 +147,15 @@ fn colormap(map: &DepthMap) -> Result<Vec<u8>, CodecError> {
         };
         rgb.extend_from_slice(&lut[idx]);
     }
-    encode::png(&rgb, map.width, map.height, ExtendedColorType::Rgb8)
+    encode::png(
+        &rgb,
+        map.width,
+        map.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        COLORMAP_FILTER,
+        &png_text(meta.entries("colormap", Some((lo, hi)))),
+    )
 }
 
 #[cfg(test)]

@@ -2,9 +2,12 @@
 //! float64, float16, uint16, uint8; any compression the `tiff` crate reads, LZW included),
 //! OpenEXR and `.npy`, sniffed from the bytes and read under the same limits as images.
 //!
-//! Integer samples are scaled the same way whatever the container: 16-bit × `gt_scale`,
-//! 8-bit ÷ 255. Float samples are taken as they are (non-finite values stay non-finite, for
-//! the evaluation to exclude).
+//! Integer samples (8 or 16 bit) are scaled the same way whatever the container: counts ×
+//! the scale, which is the caller's ([`decode_depth`](super::decode_depth)), or, for
+//! [`read_depth`](super::read_depth), the file's own aquadepth metadata or the caller's stated
+//! scale, checked against each other; with neither the read fails naming the parameter. Float
+//! samples are taken as they are (non-finite values stay non-finite, for the evaluation to
+//! exclude).
 
 use std::io::Cursor;
 
@@ -12,43 +15,174 @@ use exr::prelude::{FlatSamples, ReadChannels, ReadLayers};
 use image::ColorType;
 
 use super::decode::{self, check_alloc, check_dims, guarded};
+use super::meta::StoredMeta;
 use super::sniff::{self, Sniffed};
-use super::{CodecError, DecodeLimits, npy};
+use super::{CodecError, DecodeLimits, DepthFile, DepthReadOptions, npy};
 use crate::depth::DepthMap;
 
 /// What [`decode_depth`](super::decode_depth) accepts, as worded in error messages.
 const DEPTH_FORMATS: &str = "a depth map (16/8-bit gray PNG, single-channel TIFF, OpenEXR or .npy)";
 
+/// Relative tolerance within which a stated scale agrees with the file's own: users type
+/// rounded values (`1.5259e-5` for 1/65535); a real contradiction is off by orders of magnitude.
+const SCALE_AGREEMENT: f64 = 1e-3;
+
+/// Where the factor for integer samples comes from.
+enum ScaleRule<'a> {
+    /// The caller's, metadata not consulted ([`decode_depth`](super::decode_depth)).
+    Raw(f64),
+    /// The file's metadata and/or the caller's stated scale ([`read_depth`](super::read_depth)).
+    Resolve { stated: Option<f64>, param: &'a str },
+}
+
+impl ScaleRule<'_> {
+    /// The factor for `bits`-bit integer samples of a `container` file whose aquadepth
+    /// metadata is `meta`.
+    fn factor(
+        &self,
+        meta: Option<&StoredMeta>,
+        container: &str,
+        bits: u32,
+    ) -> Result<f64, CodecError> {
+        let (stated, param) = match self {
+            ScaleRule::Raw(s) => return Ok(*s),
+            ScaleRule::Resolve { stated, param } => (*stated, *param),
+        };
+        let own = meta.map(StoredMeta::png16).transpose()?.flatten();
+        match (own, stated) {
+            (Some(own), Some(s)) => {
+                let f = own.depth_per_count();
+                if (s - f).abs() > SCALE_AGREEMENT * f {
+                    return Err(CodecError::Contradicts(format!(
+                        "{param} = {s} contradicts the file's own aquadepth metadata, which says \
+                         {f} per count ({own:?}); leave {param} out to use the file's"
+                    )));
+                }
+                Ok(f)
+            }
+            (Some(own), None) => Ok(own.depth_per_count()),
+            (None, Some(s)) => Ok(s),
+            (None, None) if meta.is_some() => Err(CodecError::Unsupported(format!(
+                "this {container} has aquadepth metadata but no png16 scale \
+                 (aquadepth:png16-max or aquadepth:png16-per-count)"
+            ))),
+            (None, None) => Err(CodecError::NeedsParameter(format!(
+                "this {container} holds {bits}-bit integer samples and no aquadepth metadata, so \
+                 its unit is unknown: give {param} (depth per count, e.g. 0.001 for millimetres \
+                 or 1/256 = 0.00390625 for KITTI-style files)"
+            ))),
+        }
+    }
+}
+
+fn check_scale(scale: f64, name: &str) -> Result<(), CodecError> {
+    if scale.is_finite() && scale > 0.0 {
+        Ok(())
+    } else {
+        Err(CodecError::BadParameter(format!(
+            "{name} must be a positive finite number, got {scale}"
+        )))
+    }
+}
+
 /// See [`decode_depth`](super::decode_depth).
 pub(crate) fn decode_depth(
     bytes: &[u8],
-    gt_scale: f64,
+    scale: f64,
     limits: &DecodeLimits,
 ) -> Result<DepthMap, CodecError> {
-    if !(gt_scale.is_finite() && gt_scale > 0.0) {
-        return Err(CodecError::BadParameter(format!(
-            "gt_scale must be a positive finite number, got {gt_scale}"
-        )));
+    check_scale(scale, "gt_scale")?;
+    Ok(decode(bytes, &ScaleRule::Raw(scale), limits)?.0)
+}
+
+/// See [`read_depth`](super::read_depth).
+pub(crate) fn read_depth(
+    bytes: &[u8],
+    opts: &DepthReadOptions<'_>,
+    limits: &DecodeLimits,
+) -> Result<DepthFile, CodecError> {
+    if let Some(s) = opts.scale {
+        check_scale(s, opts.scale_param)?;
     }
+    let rule = ScaleRule::Resolve {
+        stated: opts.scale,
+        param: opts.scale_param,
+    };
+    let (map, meta) = decode(bytes, &rule, limits)?;
+    let own = meta
+        .as_ref()
+        .map(StoredMeta::convention)
+        .transpose()?
+        .flatten();
+    let convention = match (opts.convention, own) {
+        (Some(stated), Some(own)) if stated != own => {
+            return Err(CodecError::Contradicts(format!(
+                "{} is {} but the file's own aquadepth metadata says its values are {}",
+                opts.convention_param,
+                stated.name(),
+                own.name()
+            )));
+        }
+        (stated, own) => stated.or(own),
+    };
+    Ok(DepthFile {
+        map,
+        convention,
+        meta,
+    })
+}
+
+/// Sniff and read, scaling integer samples by `rule`; also the file's aquadepth metadata (PNG
+/// text chunks, EXR attributes), if any.
+fn decode(
+    bytes: &[u8],
+    rule: &ScaleRule<'_>,
+    limits: &DecodeLimits,
+) -> Result<(DepthMap, Option<StoredMeta>), CodecError> {
     match sniff::sniff(bytes) {
-        Some(Sniffed::Png) => png(bytes, gt_scale, limits),
-        Some(Sniffed::Tiff) => guarded("TIFF depth map", || tiff(bytes, gt_scale, limits)),
+        Some(Sniffed::Png) => {
+            let meta = StoredMeta::from_pairs(sniff::png_text_chunks(bytes));
+            let map = png(bytes, rule, meta.as_ref(), limits)?;
+            Ok((map, meta))
+        }
+        Some(Sniffed::Tiff) => {
+            guarded("TIFF depth map", || tiff(bytes, rule, limits)).map(|m| (m, None))
+        }
         Some(Sniffed::Exr) => guarded("OpenEXR depth map", || exr(bytes, limits)),
-        Some(Sniffed::Npy) => guarded(".npy depth map", || npy(bytes, gt_scale, limits)),
+        Some(Sniffed::Npy) => {
+            guarded(".npy depth map", || npy(bytes, rule, limits)).map(|m| (m, None))
+        }
         _ => Err(sniff::not_supported(bytes, DEPTH_FORMATS)),
     }
 }
 
-fn png(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+fn png(
+    bytes: &[u8],
+    rule: &ScaleRule<'_>,
+    meta: Option<&StoredMeta>,
+    limits: &DecodeLimits,
+) -> Result<DepthMap, CodecError> {
     // Output is 4 bytes per pixel besides the decoded buffer.
     let n = decode::decode_native(bytes, limits, &[Sniffed::Png], DEPTH_FORMATS, 4)?;
     let data: Vec<f32> = match n.color {
-        ColorType::L16 => n
-            .buf
-            .chunks_exact(2)
-            .map(|s| (f64::from(u16::from_ne_bytes([s[0], s[1]])) * gt_scale) as f32)
-            .collect(),
-        ColorType::L8 => n.buf.iter().map(|&v| f32::from(v) / 255.0).collect(),
+        ColorType::L16 => {
+            let k = rule.factor(meta, "16-bit PNG", 16)?;
+            n.buf
+                .chunks_exact(2)
+                .map(|s| (f64::from(u16::from_ne_bytes([s[0], s[1]])) * k) as f32)
+                .collect()
+        }
+        ColorType::L8 => {
+            let k = rule.factor(meta, "8-bit PNG", 8)?;
+            n.buf.iter().map(|&v| (f64::from(v) * k) as f32).collect()
+        }
+        ColorType::Rgb8 if meta.is_some_and(|m| m.get("aquadepth:colormap").is_some()) => {
+            return Err(CodecError::Unsupported(
+                "this PNG is an aquadepth colormap (colours for people, not depth values): \
+                 ask /depth for png16, exr or npy"
+                    .into(),
+            ));
+        }
         other => {
             return Err(CodecError::Unsupported(format!(
                 "a depth PNG must be single-channel gray (8 or 16 bit); this one is {}",
@@ -83,7 +217,7 @@ fn tiff_err(e: tiff::TiffError) -> CodecError {
     }
 }
 
-fn tiff(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+fn tiff(bytes: &[u8], rule: &ScaleRule<'_>, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
     let what = "TIFF depth map";
     let mut limit = tiff::decoder::Limits::default();
     let max = usize::try_from(limits.max_alloc_bytes).unwrap_or(usize::MAX);
@@ -110,12 +244,13 @@ fn tiff(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, 
         tiff::decoder::DecodingResult::F32(v) => v,
         tiff::decoder::DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
         tiff::decoder::DecodingResult::F16(v) => v.into_iter().map(|x| x.to_f32()).collect(),
-        tiff::decoder::DecodingResult::U16(v) => v
-            .into_iter()
-            .map(|x| (f64::from(x) * gt_scale) as f32)
-            .collect(),
+        tiff::decoder::DecodingResult::U16(v) => {
+            let k = rule.factor(None, "16-bit TIFF", 16)?;
+            v.into_iter().map(|x| (f64::from(x) * k) as f32).collect()
+        }
         tiff::decoder::DecodingResult::U8(v) if bits == 8 => {
-            v.into_iter().map(|x| f32::from(x) / 255.0).collect()
+            let k = rule.factor(None, "8-bit TIFF", 8)?;
+            v.into_iter().map(|x| (f64::from(x) * k) as f32).collect()
         }
         _ => {
             return Err(CodecError::Unsupported(format!(
@@ -163,7 +298,7 @@ fn exr_err(e: exr::error::Error) -> CodecError {
     }
 }
 
-fn exr(bytes: &[u8], limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+fn exr(bytes: &[u8], limits: &DecodeLimits) -> Result<(DepthMap, Option<StoredMeta>), CodecError> {
     let what = "OpenEXR depth map";
     // Headers first: every layer's size and channel count against the limits.
     let meta =
@@ -183,6 +318,19 @@ fn exr(bytes: &[u8], limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
         .non_parallel()
         .from_buffered(Cursor::new(bytes))
         .map_err(exr_err)?;
+    let text =
+        |attrs: &std::collections::HashMap<exr::prelude::Text, exr::prelude::AttributeValue>| {
+            attrs
+                .iter()
+                .filter_map(|(k, v)| match v {
+                    exr::prelude::AttributeValue::Text(t) => Some((k.to_string(), t.to_string())),
+                    _ => None,
+                })
+                .collect::<Vec<_>>()
+        };
+    let mut pairs = text(&image.layer_data.attributes.other);
+    pairs.extend(text(&image.attributes.other));
+    let meta = StoredMeta::from_pairs(pairs);
     let layer = image.layer_data;
     let (w, h) = (layer.size.0, layer.size.1);
     let names: Vec<String> = layer
@@ -219,10 +367,10 @@ fn exr(bytes: &[u8], limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
             data.len()
         )));
     }
-    Ok(DepthMap::new(wu, hu, data))
+    Ok((DepthMap::new(wu, hu, data), meta))
 }
 
-fn npy(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
+fn npy(bytes: &[u8], rule: &ScaleRule<'_>, limits: &DecodeLimits) -> Result<DepthMap, CodecError> {
     let what = ".npy depth map";
     let hdr = npy::parse_header(bytes)?;
     let (w, h) = (hdr.width, hdr.height);
@@ -250,6 +398,11 @@ fn npy(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, C
         }));
     }
     let be = hdr.big_endian;
+    let k = match hdr.dtype {
+        npy::Dtype::U2 => rule.factor(None, ".npy of uint16", 16)?,
+        npy::Dtype::U1 => rule.factor(None, ".npy of uint8", 8)?,
+        npy::Dtype::F4 | npy::Dtype::F8 => 1.0,
+    };
     let value = |s: &[u8]| -> f32 {
         match hdr.dtype {
             npy::Dtype::F4 => {
@@ -275,9 +428,9 @@ fn npy(bytes: &[u8], gt_scale: f64, limits: &DecodeLimits) -> Result<DepthMap, C
                 } else {
                     u16::from_le_bytes(a)
                 };
-                (f64::from(v) * gt_scale) as f32
+                (f64::from(v) * k) as f32
             }
-            npy::Dtype::U1 => f32::from(s[0]) / 255.0,
+            npy::Dtype::U1 => (f64::from(s[0]) * k) as f32,
         }
     };
     let data: Vec<f32> = if hdr.fortran_order {

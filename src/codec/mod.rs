@@ -18,35 +18,46 @@
 //!   orientation tag is applied, because outputs carry no metadata.
 //! - **Image encoding**: PNG with `fdeflate`'s fast level and the Paeth filter on every row
 //!   ([`PNG_COMPRESSION`], [`PNG_FILTER`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
-//! - **png16**: `u16 = round(clamp(d / range_max, 0, 1)·65535)` in f64, ties to even (as
-//!   numpy rounds); NaN and ±∞ → 0 (the "no data" level). The scale back to depth units is [`png16_scale`] = `range_max/65535`.
-//! - **exr**: one float32 channel `Z`, raw values, ZIP compression over 16 scanlines
-//!   ([`EXR_ENCODING`], lossless), written single-threaded.
+//! - **Self-describing outputs**: every depth encoder takes a [`DepthMeta`] (convention,
+//!   model, enhancement, refinement, png16 scale); PNG outputs carry it as `tEXt` chunks, EXR
+//!   outputs as header attributes (keys in [`meta`]). [`read_depth`] uses it.
+//! - **png16**: [`Png16Scale::FullScale`] (relative maps: `u16 = round(clamp(d / max, 0,
+//!   1)·65535)`) or [`Png16Scale::PerCount`] (metric maps: `u16 = round(clamp(d / step, 0,
+//!   65535))`, millimetres by default), in f64, ties to even (as numpy rounds); NaN and ±∞ → 0
+//!   (the "no data" level).
+//! - **exr**: one float32 channel `Z`, raw values, uncompressed ([`EXR_ENCODING`]), written
+//!   single-threaded.
 //! - **npy**: format 1.0, `<f4`, C order, shape (H, W), header exactly as `numpy.save`
 //!   writes it (padded to 64 bytes, with numpy's spare room for growing axis 0).
 //! - **colormap**: 8-bit RGB PNG, inferno (`colorous`) over the map's own finite min..max,
 //!   min → dark; a constant map and non-finite pixels get the colour for 0.
-//! - **Depth readers**: integer samples are scaled the same way in every container (16-bit
-//!   × `gt_scale`, 8-bit ÷ 255); float samples are raw. A depth PNG must be gray; a depth
-//!   TIFF must have one channel.
+//! - **Depth readers**: integer samples (8 or 16 bit) are counts × a scale in every
+//!   container; float samples are raw. [`read_depth`] takes the scale from the file's
+//!   aquadepth metadata or the caller, refuses a contradiction between the two
+//!   ([`CodecError::Contradicts`], 422), and refuses to guess when there is neither
+//!   ([`CodecError::NeedsParameter`], 422, naming the parameter). A depth PNG must be gray; a
+//!   depth TIFF must have one channel.
 
 mod decode;
 mod depth_encode;
 mod depth_read;
 mod encode;
+pub mod meta;
 mod npy;
 mod sniff;
 
-pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
+pub use depth_encode::{COLORMAP_FILTER, EXR_ENCODING, PNG16_FILTER, png16_level, png16_scale};
 pub use encode::{JPEG_QUALITY, PNG_COMPRESSION, PNG_FILTER};
+pub use meta::{DepthMeta, METRIC_PNG16_METRES_PER_COUNT, Png16Scale, StoredMeta};
 
-/// Default scale of 16-bit ground truth: 1/65535, so 65535 reads as 1.0.
+/// The png16 step of a relative map written with full scale 1.0: 1/65535 per count. Not a
+/// default: integer files without metadata need their scale stated.
 pub const DEFAULT_GT_SCALE: f64 = 1.0 / 65535.0;
 
 use std::path::Path;
 use std::str::FromStr;
 
-use crate::depth::DepthMap;
+use crate::depth::{Convention, DepthMap};
 use image::RgbImage;
 
 /// Limits every decoder runs under. A file that would exceed them is refused before the
@@ -90,6 +101,13 @@ pub enum CodecError {
     /// A file could not be read (CLI convenience readers only).
     #[error("{0}")]
     Io(String),
+    /// The file cannot be read without a parameter the caller did not give (e.g. the scale
+    /// of an integer depth file without metadata); the message names it (422).
+    #[error("{0}")]
+    NeedsParameter(String),
+    /// A stated parameter contradicts the file's own metadata (422).
+    #[error("{0}")]
+    Contradicts(String),
 }
 
 impl CodecError {
@@ -97,7 +115,10 @@ impl CodecError {
         use crate::ErrorKind::*;
         match self {
             CodecError::Unsupported(_) => UnsupportedMedia,
-            CodecError::TooLarge(_) | CodecError::Unusable(_) => Unprocessable,
+            CodecError::TooLarge(_)
+            | CodecError::Unusable(_)
+            | CodecError::NeedsParameter(_)
+            | CodecError::Contradicts(_) => Unprocessable,
             CodecError::Encode(_) => Internal,
             CodecError::BadParameter(_) | CodecError::Io(_) => BadParameter,
         }
@@ -294,40 +315,78 @@ pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, Code
     encode::encode_image(img, format)
 }
 
-/// Encode a depth map (SPEC §2 table). `range_max` is the png16 scale:
-/// `u16 = round(clamp(d / range_max, 0, 1)·65535)`, non-finite → 0 (see [`png16_scale`]);
-/// the other formats ignore it. `exr` and `npy` store the raw f32 values; `colormap` is
-/// inferno over the map's own finite min..max.
+/// Encode a depth map (SPEC §2 table) with its description. `meta.png16` is the png16
+/// quantisation (non-finite → 0); `exr` and `npy` store the raw f32 values; `colormap` is
+/// inferno over the map's own finite min..max. PNG and EXR outputs carry `meta` (see
+/// [`meta`]); npy carries nothing.
 pub fn encode_depth(
     map: &DepthMap,
     format: DepthFormat,
-    range_max: f32,
+    meta: &DepthMeta,
 ) -> Result<Vec<u8>, CodecError> {
-    depth_encode::encode_depth(map, format, range_max)
+    depth_encode::encode_depth(map, format, meta)
 }
 
-/// Read a depth map or ground truth, sniffing the format from the bytes: 16-bit gray PNG ×
-/// `gt_scale` ([`DEFAULT_GT_SCALE`] = 1/65535 maps 65535 to 1.0), 8-bit gray PNG ÷ 255,
-/// single-channel TIFF (float as is; uint16 × `gt_scale`, uint8 ÷ 255), OpenEXR (channel
-/// `Z`, else a single channel, else `Y`, else `R`), `.npy` (`<f4`, `<f8`, `<u2`, `u1`;
-/// shape (H, W) or (H, W, 1); integers scaled as for PNG). Under `limits`, like images.
+/// Read a depth map, sniffing the format from the bytes, with the caller's `scale` for
+/// integer samples and any metadata ignored: 8/16-bit gray PNG, single-channel TIFF (float as
+/// is; uint16/uint8 × `scale`), OpenEXR (channel `Z`, else a single channel, else `Y`, else
+/// `R`), `.npy` (`<f4`, `<f8`, `<u2`, `u1`; shape (H, W) or (H, W, 1); integers × `scale`).
+/// Under `limits`, like images. Evaluation reads files with [`read_depth`] instead.
 pub fn decode_depth(
     bytes: &[u8],
-    gt_scale: f64,
+    scale: f64,
     limits: &DecodeLimits,
 ) -> Result<DepthMap, CodecError> {
-    depth_read::decode_depth(bytes, gt_scale, limits)
+    depth_read::decode_depth(bytes, scale, limits)
+}
+
+/// What a caller states about a depth file it reads with [`read_depth`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthReadOptions<'a> {
+    /// Depth per count of integer samples; needed when the file has no aquadepth metadata,
+    /// and must agree with it (within 0.1 %) when it has.
+    pub scale: Option<f64>,
+    /// How the scale is called where the caller comes from (`gt_scale`, `--pred-scale`), for
+    /// error messages.
+    pub scale_param: &'a str,
+    /// The convention the caller states; must agree with the file's metadata.
+    pub convention: Option<Convention>,
+    /// How the convention is called (`pred_convention`, ...), for error messages.
+    pub convention_param: &'a str,
+}
+
+/// A depth file read with [`read_depth`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthFile {
+    pub map: DepthMap,
+    /// The stated convention, else the file's own, else `None` (the caller's default applies).
+    pub convention: Option<Convention>,
+    /// The file's aquadepth metadata, when it has some.
+    pub meta: Option<StoredMeta>,
+}
+
+/// Read a depth map or ground truth as [`decode_depth`] does, but with the file's own
+/// aquadepth metadata (PNG `tEXt`, EXR attributes) taken into account: integer samples are
+/// scaled by the file's png16 scale or `opts.scale`; with neither, a
+/// [`CodecError::NeedsParameter`] naming `opts.scale_param`; a stated scale or convention
+/// that contradicts the metadata is a [`CodecError::Contradicts`].
+pub fn read_depth(
+    bytes: &[u8],
+    opts: &DepthReadOptions<'_>,
+    limits: &DecodeLimits,
+) -> Result<DepthFile, CodecError> {
+    depth_read::read_depth(bytes, opts, limits)
 }
 
 /// Read a depth file with [`decode_depth`] (CLI convenience); files larger than the
 /// allocation limit are refused before they are read.
 pub fn read_depth_file(
     path: impl AsRef<Path>,
-    gt_scale: f64,
+    scale: f64,
     limits: &DecodeLimits,
 ) -> Result<DepthMap, CodecError> {
     let bytes = read_file(path.as_ref(), limits)?;
-    decode_depth(&bytes, gt_scale, limits)
+    decode_depth(&bytes, scale, limits)
 }
 
 /// Read a mask file with [`decode_mask`] (CLI convenience).

@@ -183,6 +183,31 @@ pub(crate) fn png_chunks_complete(bytes: &[u8]) -> Result<(), CodecError> {
     }
 }
 
+/// The `tEXt` chunks of a PNG as (keyword, text), Latin-1 decoded, in file order. Malformed
+/// or cut-off chunk structure just ends the list: the decoder reports it. Walks chunk headers
+/// only (no decompression), so it costs nothing next to decoding.
+pub(crate) fn png_text_chunks(bytes: &[u8]) -> impl Iterator<Item = (String, String)> + '_ {
+    let mut pos = 8usize;
+    std::iter::from_fn(move || {
+        loop {
+            let header = bytes.get(pos..pos.checked_add(8)?)?;
+            let len = u32::from_be_bytes([header[0], header[1], header[2], header[3]]) as usize;
+            let kind = [header[4], header[5], header[6], header[7]];
+            let body = bytes.get(pos + 8..(pos + 8).checked_add(len)?)?;
+            pos = pos + 12 + len;
+            match &kind {
+                b"IEND" => return None,
+                b"tEXt" => {
+                    let nul = body.iter().position(|&b| b == 0)?;
+                    let latin1 = |b: &[u8]| b.iter().map(|&c| char::from(c)).collect::<String>();
+                    return Some((latin1(&body[..nul]), latin1(&body[nul + 1..])));
+                }
+                _ => {}
+            }
+        }
+    })
+}
+
 /// CRC-32 (ISO-HDLC, as PNG uses), bitwise: only ever run over a 17-byte header.
 pub(crate) fn crc32(data: &[u8]) -> u32 {
     let mut c = 0xFFFF_FFFFu32;

@@ -71,7 +71,7 @@ impl FromStr for Align {
 pub enum Space {
     /// `p ← s·p + t`, target `g`.
     Depth,
-    /// `p ← 1 / (s·p + t)`, target `1/g`.
+    /// `p ← 1 / max(s·p + t, 1/cap)`, target `1/g`.
     Inverse,
 }
 
@@ -92,11 +92,18 @@ pub struct Alignment {
     pub space: Space,
     pub scale: f64,
     pub shift: f64,
-    /// Valid pixels whose aligned prediction fell below `min_depth` (in inverse space this
-    /// includes every pixel where `s·p + t ≤ 0`) and were clipped up to it.
+    /// Valid pixels whose aligned prediction fell below `min_depth` and were clipped up to it.
     pub clipped_low: u64,
-    /// Valid pixels whose aligned prediction exceeded `max_depth` and were clipped down to it.
+    /// Valid pixels whose aligned prediction exceeded `max_depth` and were clipped down to it
+    /// (depth space only: in inverse space the far cap keeps every pixel at or below it).
     pub clipped_high: u64,
+    /// Inverse space only (else `null`): the far cap, `max_depth` when finite, else the
+    /// largest valid ground-truth depth of the image.
+    pub cap: Option<f64>,
+    /// Inverse space only: valid pixels whose aligned inverse depth `s·p + t` was below
+    /// `1/cap` (non-positive ones included), i.e. "at least as far as the cap", scored at the
+    /// cap (MiDaS's rule).
+    pub capped: u64,
 }
 
 /// The median as numpy defines it (mean of the two middle values for an even count).

@@ -162,6 +162,9 @@ pub struct DatasetReport {
     pub skipped: Vec<Skipped>,
     /// `(method, mean over the pairs)`; empty when no pair could be evaluated.
     pub results: Vec<(Method, Metrics)>,
+    /// Per entry of `results`, in the same order: the far-capped pixels (`alignment.capped`)
+    /// summed over the pairs.
+    pub capped: Vec<u64>,
 }
 
 impl Serialize for DatasetReport {
@@ -178,10 +181,21 @@ impl Serialize for DatasetReport {
                 m.end()
             }
         }
-        let mut m = s.serialize_map(Some(3))?;
+        struct Capped<'a>(&'a [(Method, Metrics)], &'a [u64]);
+        impl Serialize for Capped<'_> {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                let mut m = s.serialize_map(Some(self.0.len()))?;
+                for ((method, _), n) in self.0.iter().zip(self.1) {
+                    m.serialize_entry(method.name(), n)?;
+                }
+                m.end()
+            }
+        }
+        let mut m = s.serialize_map(Some(4))?;
         m.serialize_entry("pairs", &self.pairs)?;
         m.serialize_entry("skipped", &self.skipped)?;
         m.serialize_entry("results", &Results(&self.results))?;
+        m.serialize_entry("capped", &Capped(&self.results, &self.capped))?;
         m.end()
     }
 }
@@ -206,7 +220,7 @@ where
     P: Fn(&I, Method) -> Result<Prediction, String> + Sync,
     G: Fn() + Sync,
 {
-    let per_pair: Vec<Result<Vec<Metrics>, Skipped>> = pairs
+    let per_pair: Vec<Result<Vec<(Metrics, u64)>, Skipped>> = pairs
         .par_iter()
         .map(|pair| {
             let skipped = |reason: String| Skipped {
@@ -225,10 +239,10 @@ where
                             ..*opts
                         };
                         evaluate(&pred.map, &sample.gt, sample.mask.as_ref(), &o)
-                            .map(|e| e.metrics)
+                            .map(|e| (e.metrics, e.alignment.capped))
                             .map_err(|e| skipped(format!("{method}: {e}")))
                     })
-                    .collect::<Result<Vec<Metrics>, Skipped>>()
+                    .collect::<Result<Vec<(Metrics, u64)>, Skipped>>()
             })();
             progress();
             result
@@ -236,24 +250,26 @@ where
         .collect();
 
     let mut skipped = Vec::new();
-    let mut scored: Vec<Vec<Metrics>> = Vec::new();
+    let mut scored: Vec<Vec<(Metrics, u64)>> = Vec::new();
     for r in per_pair {
         match r {
             Ok(m) => scored.push(m),
             Err(s) => skipped.push(s),
         }
     }
-    let results = methods
+    let (results, capped) = methods
         .iter()
         .enumerate()
         .filter_map(|(i, &method)| {
-            let column: Vec<Metrics> = scored.iter().map(|row| row[i]).collect();
-            mean(&column).map(|m| (method, m))
+            let column: Vec<Metrics> = scored.iter().map(|row| row[i].0).collect();
+            let capped = scored.iter().map(|row| row[i].1).sum::<u64>();
+            mean(&column).map(|m| ((method, m), capped))
         })
-        .collect();
+        .unzip();
     DatasetReport {
         pairs: scored.len(),
         skipped,
         results,
+        capped,
     }
 }

@@ -147,10 +147,11 @@ pub fn parse_convention(s: &str) -> Result<Convention, EvalError> {
 /// 1. A prediction of another size is resized bilinearly (half-pixel centres) to `gt`'s size.
 /// 2. Valid pixels: `finite(gt) && min_depth < gt < max_depth && mask != 0 && finite(pred)`.
 /// 3. Alignment is fitted over the valid pixels: in depth space (target `g`, `p ← s·p + t`)
-///    for metric predictions, in inverse-depth space (target `1/g`, `p ← 1/(s·p + t)`) for
-///    inverse-relative ones. Where `s·p + t ≤ 0` in inverse space (no depth to invert to), the
-///    pixel gets `min_depth`: what inverting then clipping gives for a negative value; those
-///    pixels are counted in `alignment.clipped_low`.
+///    for metric predictions, in inverse-depth space (target `1/g`,
+///    `p ← 1/max(s·p + t, 1/cap)`) for inverse-relative ones, as MiDaS does: an aligned
+///    inverse depth below `1/cap` (zero and negative ones included) means "at least as far as
+///    the cap", never "nearest". `cap` is `max_depth` when finite, else the largest valid
+///    ground-truth depth of the image; those pixels are counted in `alignment.capped`.
 /// 4. The aligned prediction is clipped to `[min_depth, max_depth]`, then the metrics computed.
 pub fn evaluate(
     pred: &DepthMap,
@@ -251,14 +252,22 @@ pub fn evaluate(
         Align::ScaleShift => align::fit_scale_shift(&p, target)?,
     };
 
-    let (mut clipped_low, mut clipped_high) = (0u64, 0u64);
+    let cap = match space {
+        Space::Depth => None,
+        Space::Inverse if opts.max_depth.is_finite() => Some(opts.max_depth),
+        Space::Inverse => Some(g.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+    };
+    let floor = cap.map_or(0.0, |c| 1.0 / c);
+    let (mut clipped_low, mut clipped_high, mut capped) = (0u64, 0u64, 0u64);
     for v in p.iter_mut() {
         let q = scale * *v + shift;
-        let d = match space {
-            Space::Depth => q,
-            Space::Inverse if q > 0.0 => 1.0 / q,
-            // No depth to invert to: treated as below range.
-            Space::Inverse => f64::NEG_INFINITY,
+        let d = match cap {
+            None => q,
+            Some(c) if q < floor => {
+                capped += 1;
+                c
+            }
+            Some(_) => 1.0 / q,
         };
         *v = if d < opts.min_depth {
             clipped_low += 1;
@@ -291,6 +300,8 @@ pub fn evaluate(
             shift,
             clipped_low,
             clipped_high,
+            cap,
+            capped,
         },
         pred_convention: convention,
     })

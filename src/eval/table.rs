@@ -48,13 +48,26 @@ pub fn markdown(report: &DatasetReport) -> String {
         report.pairs,
         report.skipped.len()
     ));
+    if report.capped.iter().any(|&n| n > 0) {
+        let per: Vec<String> = report
+            .results
+            .iter()
+            .zip(&report.capped)
+            .map(|((method, _), n)| format!("{method} {n}"))
+            .collect();
+        out.push_str(&format!(
+            "pixels at the far cap (aligned inverse depth below 1/cap), summed over pairs: {}\n",
+            per.join(", ")
+        ));
+    }
     for s in &report.skipped {
         out.push_str(&format!("- skipped {}: {}\n", s.name, s.reason));
     }
     out
 }
 
-/// The JSON form `{"pairs": N, "skipped": [...], "results": {"<method>": {...}}}`, pretty-printed.
+/// The JSON form `{"pairs": N, "skipped": [...], "results": {"<method>": {...}},
+/// "capped": {"<method>": pixels}}`, pretty-printed.
 pub fn json(report: &DatasetReport) -> String {
     serde_json::to_string_pretty(report).expect("a report of finite numbers serialises")
 }

@@ -16,7 +16,7 @@ use super::enhance::MethodName;
 use super::input::{multipart_parts, parse_opt, require_multipart};
 use super::problem::ApiError;
 use super::state::AppState;
-use crate::codec::{self, DecodeLimits, Mask};
+use crate::codec::{self, DecodeLimits, DepthReadOptions, Mask};
 use crate::depth::{Convention, DepthMap};
 use crate::enhance::{EnhanceParams, Method};
 use crate::error::Error;
@@ -43,9 +43,6 @@ pub enum ConventionName {
     InverseRelative,
 }
 
-/// Default `gt_scale`/`pred_scale` for 16-bit PNGs (SPEC §3).
-pub const DEFAULT_PNG16_SCALE: f64 = 1.0 / 65535.0;
-
 /// Query of `POST /evaluate`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -60,7 +57,8 @@ pub struct EvaluateQuery {
     pub min_depth: Option<f64>,
     /// Ground truth at or above this is invalid; the prediction is clipped down to it (default: no bound).
     pub max_depth: Option<f64>,
-    /// Convention of an uploaded `prediction` (default `metric`). Ignored with `image`: the model's convention is used.
+    /// Convention of an uploaded `prediction`: default the file's own (aquadepth PNG/EXR outputs state it), else `metric`;
+    /// one that contradicts the file's is a 422. Ignored with `image`: the model's convention is used.
     #[param(value_type = Option<ConventionName>)]
     pub pred_convention: Option<String>,
     /// With `image`: the model to predict with (default: the configured default model).
@@ -71,9 +69,11 @@ pub struct EvaluateQuery {
     /// With `image`: comma-separated enhancement methods, one result per method (e.g. `none,ghe,unsharp,fusion`).
     #[param(example = "none,ghe,unsharp,fusion")]
     pub compare: Option<String>,
-    /// Scale of a 16-bit PNG ground truth (default 1/65535; 8-bit PNGs are /255).
+    /// Metres per count of integer (8/16-bit PNG, TIFF, .npy) ground truth: 0.001 for millimetres, 1/256 for KITTI-style
+    /// files. Required for such files unless they carry aquadepth's own metadata (422 naming it otherwise).
     pub gt_scale: Option<f64>,
-    /// Scale of a 16-bit PNG uploaded prediction (default 1/65535, matching `/depth`'s png16 with `X-Depth-Scale` 1).
+    /// Depth per count of an integer uploaded prediction; not needed for aquadepth's own png16 outputs, which state it
+    /// (a value that contradicts the file's is a 422).
     pub pred_scale: Option<f64>,
 }
 
@@ -88,7 +88,8 @@ pub struct EvaluationResult {
     pub model: Option<String>,
     /// `mean(|g − p|/g)`, then `sq_rel`, `rmse`, `rmse_log`, `log10`, `silog`, `delta1..3`, `valid_pixels`
     /// (flat keys), `resized` (`{from, to}` when the prediction was resized to the ground truth, else null),
-    /// `alignment` (`{space, scale, shift, …}`) and `pred_convention`.
+    /// `alignment` (`{method, space, scale, shift, clipped_low, clipped_high, cap, capped}`: in inverse space `cap` is the
+    /// far cap and `capped` the pixels scored at it) and `pred_convention`.
     #[serde(flatten)]
     #[schema(value_type = Object)]
     pub evaluation: Evaluation,
@@ -111,7 +112,15 @@ pub enum EvaluateResponse {
     Compare(Comparison),
 }
 
-fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, f64, f64), ApiError> {
+/// What the query states about the uploaded files.
+#[derive(Debug, Clone, Copy)]
+struct Stated {
+    gt_scale: Option<f64>,
+    pred_scale: Option<f64>,
+    pred_convention: Option<Convention>,
+}
+
+fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, Stated), ApiError> {
     let mut o = EvalOptions::default();
     if let Some(a) = parse_opt::<Align, _>(q.align.as_deref())? {
         o.align = a;
@@ -122,25 +131,27 @@ fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, f64, f64), ApiError> {
     if let Some(v) = q.max_depth {
         o.max_depth = v;
     }
-    if let Some(c) = &q.pred_convention {
-        o.pred_convention = eval::parse_convention(c).map_err(Error::from)?;
-    }
+    let pred_convention = q
+        .pred_convention
+        .as_deref()
+        .map(eval::parse_convention)
+        .transpose()
+        .map_err(Error::from)?;
     o.validate().map_err(Error::from)?;
-    let scale = |v: Option<f64>, name: &str| -> Result<f64, ApiError> {
-        let s = v.unwrap_or(DEFAULT_PNG16_SCALE);
-        if s.is_finite() && s > 0.0 {
-            Ok(s)
-        } else {
-            Err(ApiError::bad_parameter(format!(
+    let scale = |v: Option<f64>, name: &str| -> Result<Option<f64>, ApiError> {
+        match v {
+            Some(s) if !(s.is_finite() && s > 0.0) => Err(ApiError::bad_parameter(format!(
                 "{name} must be a finite number > 0, got {s}"
-            )))
+            ))),
+            v => Ok(v),
         }
     };
-    Ok((
-        o,
-        scale(q.gt_scale, "gt_scale")?,
-        scale(q.pred_scale, "pred_scale")?,
-    ))
+    let stated = Stated {
+        gt_scale: scale(q.gt_scale, "gt_scale")?,
+        pred_scale: scale(q.pred_scale, "pred_scale")?,
+        pred_convention,
+    };
+    Ok((o, stated))
 }
 
 fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
@@ -164,15 +175,15 @@ fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
 struct Decoded {
     gt: DepthMap,
     mask: Option<Mask>,
-    pred: Option<DepthMap>,
+    /// An uploaded prediction and its convention (stated, else the file's own, else metric).
+    pred: Option<(DepthMap, Convention)>,
     image: Option<image::RgbImage>,
 }
 
 fn decode_all(
     parts: BTreeMap<String, Bytes>,
     limits: DecodeLimits,
-    gt_scale: f64,
-    pred_scale: f64,
+    stated: Stated,
 ) -> Result<Decoded, Error> {
     let labelled = |what: &'static str| {
         move |e: codec::CodecError| -> Error {
@@ -180,18 +191,32 @@ fn decode_all(
             Error::new(e.kind, format!("{what}: {}", e.detail))
         }
     };
-    let gt = codec::decode_depth(&parts["ground_truth"], gt_scale, &limits)
-        .map_err(labelled("ground_truth"))?;
+    let gt_opts = DepthReadOptions {
+        scale: stated.gt_scale,
+        scale_param: "gt_scale",
+        convention: Some(Convention::Metric),
+        convention_param: "ground truth (which must be metric depth)",
+    };
+    let gt = codec::read_depth(&parts["ground_truth"], &gt_opts, &limits)
+        .map_err(labelled("ground_truth"))?
+        .map;
     let mask = parts
         .get("mask")
         .map(|b| codec::decode_mask(b, &limits))
         .transpose()
         .map_err(labelled("mask"))?;
+    let pred_opts = DepthReadOptions {
+        scale: stated.pred_scale,
+        scale_param: "pred_scale",
+        convention: stated.pred_convention,
+        convention_param: "pred_convention",
+    };
     let pred = parts
         .get("prediction")
-        .map(|b| codec::decode_depth(b, pred_scale, &limits))
+        .map(|b| codec::read_depth(b, &pred_opts, &limits))
         .transpose()
-        .map_err(labelled("prediction"))?;
+        .map_err(labelled("prediction"))?
+        .map(|f| (f.map, f.convention.unwrap_or(Convention::Metric)));
     let image = parts
         .get("image")
         .map(|b| codec::decode_rgb8(b, &limits))
@@ -211,8 +236,8 @@ fn decode_all(
     path = "/evaluate",
     tag = "inference",
     summary = "Score a depth map against ground truth",
-    description = "multipart/form-data with `ground_truth` (16-bit PNG × `gt_scale`, 8-bit PNG / 255, float32 TIFF, OpenEXR, .npy) \
-        and either `prediction` (a depth file, convention `pred_convention`) or `image` (the service predicts it with `model` \
+    description = "multipart/form-data with `ground_truth` (float32 TIFF, OpenEXR or float .npy in metres; integer PNG/TIFF/.npy × `gt_scale`) \
+        and either `prediction` (a depth file; aquadepth's own png16/exr outputs state their convention and scale, so need no parameter) or `image` (the service predicts it with `model` \
         after `enhance`, or once per method of `compare`); optional `mask` (8-bit, non-zero = valid; must have the ground truth's \
         size, else 422). A prediction of another size is resized bilinearly to the ground truth (reported in `resized`). \
         Ground truth with no valid pixel, or a degenerate alignment fit, is a 422.",
@@ -227,7 +252,8 @@ fn decode_all(
                 (EvaluationResult = "application/json", example = json!({
                     "abs_rel": 0.12, "sq_rel": 0.05, "rmse": 0.4, "rmse_log": 0.15, "log10": 0.05, "silog": 14.2,
                     "delta1": 0.86, "delta2": 0.97, "delta3": 0.99, "valid_pixels": 307200, "resized": null,
-                    "alignment": {"space": "inverse", "scale": 1.7, "shift": 0.1, "clipped_low": 0},
+                    "alignment": {"method": "scale-shift", "space": "inverse", "scale": 1.7, "shift": 0.1, "clipped_low": 0,
+                        "clipped_high": 0, "cap": 12.5, "capped": 0},
                     "pred_convention": "inverse-relative", "method": "fusion", "model": "prior"
                 })),
             )
@@ -239,7 +265,7 @@ pub async fn evaluate(
     Query(q): Query<EvaluateQuery>,
     req: Request,
 ) -> Result<Json<EvaluateResponse>, ApiError> {
-    let (opts, gt_scale, pred_scale) = options_of(&q)?;
+    let (opts, stated) = options_of(&q)?;
     require_multipart(req.headers())?;
     let parts = multipart_parts(req, &["ground_truth", "prediction", "image", "mask"]).await?;
     if !parts.contains_key("ground_truth") {
@@ -279,7 +305,7 @@ pub async fn evaluate(
     let services = state.services()?.clone();
     let limits = *services.limits();
     let decoded = state
-        .on_cpu(move || decode_all(parts, limits, gt_scale, pred_scale))
+        .on_cpu(move || decode_all(parts, limits, stated))
         .await?;
     let Decoded {
         gt,
@@ -290,7 +316,11 @@ pub async fn evaluate(
     let gt = Arc::new(gt);
     let mask = Arc::new(mask);
 
-    if let Some(pred) = pred {
+    if let Some((pred, convention)) = pred {
+        let opts = EvalOptions {
+            pred_convention: convention,
+            ..opts
+        };
         let (g, m) = (gt.clone(), mask.clone());
         let evaluation = state
             .on_cpu(move || {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use aquadepth::ErrorKind;
 use aquadepth::codec::{
-    CodecError, DEFAULT_GT_SCALE, DecodeLimits, DepthFormat, decode_depth, encode_depth,
+    CodecError, DEFAULT_GT_SCALE, DecodeLimits, DepthFormat, DepthMeta, decode_depth, encode_depth,
     png16_scale, read_depth_file,
 };
 use aquadepth::depth::DepthMap;
@@ -50,7 +50,12 @@ fn png16_round_trips_exactly_on_the_grid() {
         .map(|&k| (f64::from(k) * png16_scale(range_max)) as f32)
         .collect();
     let m = DepthMap::new(4, 3, data.clone());
-    let bytes = encode_depth(&m, DepthFormat::Png16, range_max).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Png16,
+        &DepthMeta::inverse_relative("test", range_max),
+    )
+    .unwrap();
     let back = decode_depth(&bytes, png16_scale(range_max), &limits()).unwrap();
     assert_eq!((back.width, back.height), (4, 3));
     assert_eq!(bits(&back.data), bits(&data));
@@ -74,7 +79,12 @@ fn png16_quantises_clamps_and_zeroes_non_finite() {
         f32::NEG_INFINITY,
     ];
     let m = DepthMap::new(8, 1, data.clone());
-    let bytes = encode_depth(&m, DepthFormat::Png16, range_max).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Png16,
+        &DepthMeta::inverse_relative("test", range_max),
+    )
+    .unwrap();
     let levels = image::load_from_memory(&bytes)
         .unwrap()
         .into_luma16()
@@ -88,7 +98,12 @@ fn png16_quantises_clamps_and_zeroes_non_finite() {
     assert_eq!(&back.data[4..], &[0.0; 4]);
     // The whole map comes back within half a step.
     let m = map(64, 32);
-    let bytes = encode_depth(&m, DepthFormat::Png16, 1.0).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Png16,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     let back = decode_depth(&bytes, DEFAULT_GT_SCALE, &limits()).unwrap();
     for (a, b) in m.data.iter().zip(&back.data) {
         assert!((a - b).abs() <= 0.5 / 65535.0 + 1e-7, "{a} vs {b}");
@@ -98,7 +113,11 @@ fn png16_quantises_clamps_and_zeroes_non_finite() {
 #[test]
 fn png16_range_max_must_be_positive() {
     for bad in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-        let e = err_of(encode_depth(&map(2, 2), DepthFormat::Png16, bad));
+        let e = err_of(encode_depth(
+            &map(2, 2),
+            DepthFormat::Png16,
+            &DepthMeta::inverse_relative("test", bad),
+        ));
         assert_eq!(e.kind(), ErrorKind::BadParameter, "{bad}: {e}");
     }
 }
@@ -110,7 +129,12 @@ fn exr_round_trips_bit_exactly_with_one_z_channel() {
     m.data[6] = f32::INFINITY;
     m.data[7] = -3.5;
     m.data[8] = 1e-30;
-    let bytes = encode_depth(&m, DepthFormat::Exr, 1.0).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Exr,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     assert!(bytes.starts_with(&[0x76, 0x2F, 0x31, 0x01]));
     let back = decode_depth(&bytes, DEFAULT_GT_SCALE, &limits()).unwrap();
     assert_eq!((back.width, back.height), (33, 17));
@@ -134,7 +158,10 @@ fn exr_round_trips_bit_exactly_with_one_z_channel() {
         exr::prelude::FlatSamples::F32(v) => assert_eq!(bits(v), bits(&m.data)),
         other => panic!("expected f32 samples, got {other:?}"),
     }
-    assert_eq!(layer.encoding.compression, exr::prelude::Compression::ZIP16);
+    assert_eq!(
+        layer.encoding.compression,
+        exr::prelude::Compression::Uncompressed
+    );
 }
 
 #[test]
@@ -142,7 +169,12 @@ fn npy_round_trips_with_numpys_exact_header() {
     let mut m = map(3, 2);
     m.data[0] = f32::NAN;
     m.data[1] = -0.0;
-    let bytes = encode_depth(&m, DepthFormat::Npy, 1.0).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Npy,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     // numpy.save(f, np.zeros((2, 3), '<f4')) writes this 128-byte header.
     let dict = b"{'descr': '<f4', 'fortran_order': False, 'shape': (2, 3), }";
     let mut header = b"\x93NUMPY\x01\x00\x76\x00".to_vec();
@@ -157,7 +189,12 @@ fn npy_round_trips_with_numpys_exact_header() {
     assert_eq!((back.width, back.height), (3, 2));
     assert_eq!(bits(&back.data), bits(&m.data));
     let m = map(640, 480);
-    let bytes = encode_depth(&m, DepthFormat::Npy, 1.0).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Npy,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     assert_eq!(bytes.len(), 128 + 640 * 480 * 4);
     assert_eq!(
         decode_depth(&bytes, DEFAULT_GT_SCALE, &limits()).unwrap(),
@@ -174,7 +211,12 @@ fn inferno(t: f64) -> [u8; 3] {
 fn colormap_spans_inferno_over_the_maps_own_range() {
     let data = vec![3.0, 5.0, 4.0, f32::NAN, 7.0, 3.0];
     let m = DepthMap::new(3, 2, data);
-    let bytes = encode_depth(&m, DepthFormat::Colormap, 1.0).unwrap();
+    let bytes = encode_depth(
+        &m,
+        DepthFormat::Colormap,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).unwrap();
     assert_eq!(img.color(), image::ColorType::Rgb8);
     let img = img.into_rgb8();
@@ -189,21 +231,39 @@ fn colormap_spans_inferno_over_the_maps_own_range() {
 #[test]
 fn colormap_of_a_constant_map_is_the_colour_for_zero() {
     let m = DepthMap::new(4, 4, vec![0.42; 16]);
-    let img = image::load_from_memory(&encode_depth(&m, DepthFormat::Colormap, 1.0).unwrap())
-        .unwrap()
-        .into_rgb8();
+    let img = image::load_from_memory(
+        &encode_depth(
+            &m,
+            DepthFormat::Colormap,
+            &DepthMeta::inverse_relative("test", 1.0),
+        )
+        .unwrap(),
+    )
+    .unwrap()
+    .into_rgb8();
     assert!(img.pixels().all(|p| p.0 == inferno(0.0)));
     let m = DepthMap::new(2, 1, vec![f32::NAN, f32::INFINITY]);
-    let img = image::load_from_memory(&encode_depth(&m, DepthFormat::Colormap, 1.0).unwrap())
-        .unwrap()
-        .into_rgb8();
+    let img = image::load_from_memory(
+        &encode_depth(
+            &m,
+            DepthFormat::Colormap,
+            &DepthMeta::inverse_relative("test", 1.0),
+        )
+        .unwrap(),
+    )
+    .unwrap()
+    .into_rgb8();
     assert!(img.pixels().all(|p| p.0 == inferno(0.0)));
 }
 
 #[test]
 fn empty_maps_are_not_encoded() {
     for f in DepthFormat::ALL {
-        let e = err_of(encode_depth(&DepthMap::new(0, 5, vec![]), f, 1.0));
+        let e = err_of(encode_depth(
+            &DepthMap::new(0, 5, vec![]),
+            f,
+            &DepthMeta::inverse_relative("test", 1.0),
+        ));
         assert!(matches!(e, CodecError::Unusable(_)), "{f}: {e:?}");
     }
 }
@@ -245,7 +305,8 @@ fn gray_png(data: &[u8], w: u32, h: u32, color: image::ExtendedColorType) -> Vec
 #[test]
 fn png_ground_truth_scales() {
     let g8 = gray_png(&[0, 51, 255], 3, 1, image::ExtendedColorType::L8);
-    let d = decode_depth(&g8, DEFAULT_GT_SCALE, &limits()).unwrap();
+    // 8-bit samples are counts × the scale like 16-bit ones (no implicit ÷ 255).
+    let d = decode_depth(&g8, 1.0 / 255.0, &limits()).unwrap();
     assert_eq!(d.data, vec![0.0, 0.2, 1.0]);
     // 16-bit millimetres with gt_scale 0.001 → metres.
     let mm: Vec<u8> = [0u16, 1500, 65535]
@@ -327,10 +388,11 @@ fn integer_tiffs_scale_like_pngs() {
         decode_depth(c.get_ref(), 0.01, &limits()).unwrap().data,
         vec![1.0, 2.0, 1.5]
     );
+    // 8-bit samples are counts × the scale too.
     let b = tiff_bytes::<colortype::Gray8>(2, 1, &[51, 255], Compression::Uncompressed);
     assert_eq!(
-        decode_depth(&b, 0.001, &limits()).unwrap().data,
-        vec![0.2, 1.0]
+        decode_depth(&b, 0.01, &limits()).unwrap().data,
+        vec![0.51, 2.55]
     );
     let b = tiff_bytes::<colortype::RGB8>(1, 1, &[1, 2, 3], Compression::Uncompressed);
     let e = err_of(decode_depth(&b, DEFAULT_GT_SCALE, &limits()));
@@ -378,7 +440,12 @@ fn oversized_headers_are_refused_quickly() {
     let e = err_of(decode_depth(&npy, DEFAULT_GT_SCALE, &limits()));
     assert!(matches!(e, CodecError::TooLarge(_)), "{e:?}");
     // EXR whose data window is patched to 60000×60000.
-    let mut exr = encode_depth(&map(4, 4), DepthFormat::Exr, 1.0).unwrap();
+    let mut exr = encode_depth(
+        &map(4, 4),
+        DepthFormat::Exr,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     let key = b"dataWindow\0box2i\0";
     let at = exr.windows(key.len()).position(|w| w == key).unwrap() + key.len() + 4;
     exr[at + 8..at + 12].copy_from_slice(&59999i32.to_le_bytes());
@@ -386,7 +453,12 @@ fn oversized_headers_are_refused_quickly() {
     let e = err_of(decode_depth(&exr, DEFAULT_GT_SCALE, &limits()));
     assert!(matches!(e, CodecError::TooLarge(_)), "{e:?}");
     // A 16-bit PNG over a tight pixel limit.
-    let png = encode_depth(&map(10, 10), DepthFormat::Png16, 1.0).unwrap();
+    let png = encode_depth(
+        &map(10, 10),
+        DepthFormat::Png16,
+        &DepthMeta::inverse_relative("test", 1.0),
+    )
+    .unwrap();
     let tight = DecodeLimits {
         max_pixels: 99,
         ..limits()
@@ -434,7 +506,7 @@ fn npy_dtypes_shapes_and_orders() {
     assert_eq!(d.data, vec![1.5, 0.003]);
     let d = decode_depth(
         &npy_file("|u1", "(1, 2, 1)", false, &[51, 255]),
-        1.0,
+        1.0 / 255.0,
         &limits(),
     )
     .unwrap();
@@ -540,11 +612,21 @@ fn malformed_depth_inputs_are_unsupported() {
         ("text", b"depth,1,2,3\n".to_vec()),
         ("jpeg", vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 16]),
         ("truncated png16", {
-            let b = encode_depth(&map(16, 16), DepthFormat::Png16, 1.0).unwrap();
+            let b = encode_depth(
+                &map(16, 16),
+                DepthFormat::Png16,
+                &DepthMeta::inverse_relative("test", 1.0),
+            )
+            .unwrap();
             b[..b.len() / 2].to_vec()
         }),
         ("truncated exr", {
-            let b = encode_depth(&map(16, 16), DepthFormat::Exr, 1.0).unwrap();
+            let b = encode_depth(
+                &map(16, 16),
+                DepthFormat::Exr,
+                &DepthMeta::inverse_relative("test", 1.0),
+            )
+            .unwrap();
             b[..b.len() / 2].to_vec()
         }),
         ("exr magic only", vec![0x76, 0x2F, 0x31, 0x01]),
@@ -571,7 +653,16 @@ fn read_depth_file_reads_and_reports_missing_files() {
     let dir = tempfile::tempdir().unwrap();
     let m = map(8, 5);
     let p = dir.path().join("d.npy");
-    std::fs::write(&p, encode_depth(&m, DepthFormat::Npy, 1.0).unwrap()).unwrap();
+    std::fs::write(
+        &p,
+        encode_depth(
+            &m,
+            DepthFormat::Npy,
+            &DepthMeta::inverse_relative("test", 1.0),
+        )
+        .unwrap(),
+    )
+    .unwrap();
     assert_eq!(read_depth_file(&p, DEFAULT_GT_SCALE, &limits()).unwrap(), m);
     let e = err_of(read_depth_file(
         dir.path().join("missing.exr"),

@@ -6,8 +6,8 @@ use std::io::Cursor;
 
 use aquadepth::ErrorKind;
 use aquadepth::codec::{
-    CodecError, DecodeLimits, DepthFormat, ImageFormat, decode_depth, decode_mask, decode_rgb8,
-    encode_depth, encode_image,
+    CodecError, DecodeLimits, DepthFormat, DepthMeta, ImageFormat, decode_depth, decode_mask,
+    decode_rgb8, encode_depth, encode_image,
 };
 use aquadepth::depth::DepthMap;
 use proptest::prelude::*;
@@ -32,7 +32,7 @@ fn seeds() -> Vec<Vec<u8>> {
     out.push(c.into_inner());
     let m = DepthMap::new(12, 9, (0..108).map(|i| i as f32 * 0.01).collect());
     for f in DepthFormat::ALL {
-        out.push(encode_depth(&m, f, 2.0).unwrap());
+        out.push(encode_depth(&m, f, &DepthMeta::inverse_relative("test", 2.0)).unwrap());
     }
     let mut c = Cursor::new(Vec::new());
     tiff::encoder::TiffEncoder::new(&mut c)

@@ -73,8 +73,10 @@ fn write_tiff_rgb(path: &Path, img: &image::RgbImage) {
         .unwrap();
 }
 
-fn write_depth(path: &Path, map: &DepthMap, format: DepthFormat, range_max: f32) {
-    std::fs::write(path, codec::encode_depth(map, format, range_max).unwrap()).unwrap();
+/// A metric map as aquadepth writes it (EXR with its metadata; npy bare).
+fn write_depth(path: &Path, map: &DepthMap, format: DepthFormat) {
+    let meta = codec::DepthMeta::metric("test");
+    std::fs::write(path, codec::encode_depth(map, format, &meta).unwrap()).unwrap();
 }
 
 fn write_gray8(path: &Path, w: u32, h: u32, v: &[u8]) {
@@ -127,13 +129,13 @@ fn one_pair_reads_tiff_exr_npy_ground_truth_and_matches_the_library() {
     let dir = tempfile::tempdir().unwrap();
     let (gt, pred) = pair();
     let pred_path = dir.path().join("pred.npy");
-    write_depth(&pred_path, &pred, DepthFormat::Npy, 1.0);
+    write_depth(&pred_path, &pred, DepthFormat::Npy);
     let tif = dir.path().join("gt_depth.tif");
     write_tiff_f32(&tif, &gt);
     let exr = dir.path().join("gt.exr");
-    write_depth(&exr, &gt, DepthFormat::Exr, 1.0);
+    write_depth(&exr, &gt, DepthFormat::Exr);
     let npy = dir.path().join("gt.npy");
-    write_depth(&npy, &gt, DepthFormat::Npy, 1.0);
+    write_depth(&npy, &gt, DepthFormat::Npy);
 
     for align in [Align::None, Align::Median, Align::ScaleShift] {
         let want = lib(
@@ -188,7 +190,8 @@ fn png_ground_truth_uses_its_scale_and_predictions_their_convention() {
         mm.iter().map(|&u| (f64::from(u) * 0.001) as f32).collect(),
     );
 
-    // An inverse-relative prediction, 8-bit PNG (/255): 1/g affinely mapped into (0, 1].
+    // An inverse-relative prediction, 8-bit PNG at 1/255 per count: 1/g affinely mapped into
+    // (0, 1].
     let inv8: Vec<u8> = gt
         .data
         .iter()
@@ -197,6 +200,7 @@ fn png_ground_truth_uses_its_scale_and_predictions_their_convention() {
     let pred_png = dir.path().join("pred8.png");
     write_gray8(&pred_png, w, h, &inv8);
     let pred = DepthMap::new(w, h, inv8.iter().map(|&u| f32::from(u) / 255.0).collect());
+    let per_255 = (1.0f64 / 255.0).to_string();
 
     let v = ok_json(&[
         "--pred",
@@ -205,6 +209,8 @@ fn png_ground_truth_uses_its_scale_and_predictions_their_convention() {
         p(&png16),
         "--gt-scale",
         "0.001",
+        "--pred-scale",
+        &per_255,
         "--pred-convention",
         "inverse-relative",
     ]);
@@ -220,28 +226,53 @@ fn png_ground_truth_uses_its_scale_and_predictions_their_convention() {
     // The 8-bit quantisation of the prediction is the only error left after the fit.
     assert!(v["abs_rel"].as_f64().unwrap() < 0.05, "{v}");
 
-    // Without --gt-scale the default 1/65535 makes these 0.015..0.137 "metres".
-    let v = ok_json(&[
+    // An integer file says nothing about its unit: no guess, exit 2 naming the flag.
+    let no_gt_scale = [
         "--pred",
         p(&pred_png),
         "--gt",
         p(&png16),
+        "--pred-scale",
+        &per_255,
         "--pred-convention",
         "inverse-relative",
+    ];
+    let out = run(&no_gt_scale);
+    assert_eq!(out.status.code(), Some(2), "{no_gt_scale:?} should exit 2");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--gt-scale") && err.contains("0.001") && err.contains("16-bit PNG"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+    let out = run(&[
+        "--pred",
+        p(&pred_png),
+        "--gt",
+        p(&png16),
+        "--gt-scale",
+        "0.001",
     ]);
-    assert_eq!(v["valid_pixels"], w * h);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--pred-scale"));
+
     let bounded = ok_json(&[
         "--pred",
         p(&pred_png),
         "--gt",
         p(&png16),
+        "--gt-scale",
+        "0.001",
+        "--pred-scale",
+        &per_255,
         "--pred-convention",
         "inverse-relative",
         "--max-depth",
-        "0.05",
+        "5",
     ]);
     assert!(bounded["valid_pixels"].as_u64().unwrap() < u64::from(w * h));
-    assert_eq!(bounded["max_depth"], 0.05);
+    assert_eq!(bounded["max_depth"], 5.0);
+    assert_eq!(bounded["alignment"]["cap"], 5.0);
 }
 
 #[test]
@@ -257,7 +288,7 @@ fn mask_and_resizing_from_files() {
     let mask_path = dir.path().join("mask.png");
     write_gray8(&mask_path, 40, 30, &m);
     let pred_path = dir.path().join("pred.npy");
-    write_depth(&pred_path, &pred, DepthFormat::Npy, 1.0);
+    write_depth(&pred_path, &pred, DepthFormat::Npy);
     let mask = Mask {
         width: 40,
         height: 30,
@@ -285,7 +316,7 @@ fn mask_and_resizing_from_files() {
         (0..300).map(|i| 2.0 + (i % 20) as f32 * 0.1).collect(),
     );
     let small_path = dir.path().join("small.exr");
-    write_depth(&small_path, &small, DepthFormat::Exr, 1.0);
+    write_depth(&small_path, &small, DepthFormat::Exr);
     let v = ok_json(&[
         "--pred",
         p(&small_path),
@@ -338,7 +369,6 @@ fn degenerate_and_unreadable_inputs_exit_1_with_a_message() {
         &constant,
         &DepthMap::new(40, 30, vec![0.5; 1200]),
         DepthFormat::Npy,
-        1.0,
     );
     let garbage = dir.path().join("garbage.npy");
     std::fs::write(&garbage, b"definitely not a depth map").unwrap();
@@ -613,4 +643,75 @@ fn dataset_mode_runs_an_onnx_model_folder() {
         ],
         "neither \"prior\", \"prior-onnx\" nor an existing model folder",
     );
+}
+
+/// `aquadepth depth` output of every lossless format, fed back with no parameter.
+#[test]
+fn depth_outputs_evaluate_with_no_parameters_and_contradictions_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = eval_support::scene(48, 32, 3);
+    let img = dir.path().join("frame.png");
+    s.image.save(&img).unwrap();
+    let gt = dir.path().join("gt.tif");
+    write_tiff_f32(&gt, &s.depth);
+    let mut out = std::collections::BTreeMap::new();
+    for ext in ["png", "exr", "npy"] {
+        let o = dir.path().join(format!("d.{ext}"));
+        let st = bin()
+            .args(["depth", p(&img), "-o", p(&o)])
+            .output()
+            .unwrap();
+        assert!(
+            st.status.success(),
+            "{}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        out.insert(ext, o);
+    }
+    let drop_paths = |mut v: Value| {
+        let o = v.as_object_mut().unwrap();
+        o.remove("pred");
+        v
+    };
+    // exr: no parameter, the same scores as the npy twin with an explicit convention.
+    let exr = drop_paths(ok_json(&["--pred", p(&out["exr"]), "--gt", p(&gt)]));
+    assert_eq!(exr["pred_convention"], "inverse-relative");
+    let npy = drop_paths(ok_json(&[
+        "--pred",
+        p(&out["npy"]),
+        "--gt",
+        p(&gt),
+        "--pred-convention",
+        "inverse-relative",
+    ]));
+    assert_eq!(exr, npy);
+    // png16: no parameter, the same scores as its own values (level / 65535) as npy.
+    let png16 = drop_paths(ok_json(&["--pred", p(&out["png"]), "--gt", p(&gt)]));
+    assert_eq!(png16["pred_convention"], "inverse-relative");
+    let levels = image::open(&out["png"]).unwrap().into_luma16().into_raw();
+    let twin = DepthMap::new(
+        48,
+        32,
+        levels
+            .iter()
+            .map(|&v| (f64::from(v) * (1.0 / 65535.0)) as f32)
+            .collect(),
+    );
+    let twin_path = dir.path().join("twin.npy");
+    write_depth(&twin_path, &twin, DepthFormat::Npy);
+    let twin = drop_paths(ok_json(&[
+        "--pred",
+        p(&twin_path),
+        "--gt",
+        p(&gt),
+        "--pred-convention",
+        "inverse-relative",
+    ]));
+    assert_eq!(png16, twin);
+    // Contradicting the file is a usage error (exit 2) naming the flag.
+    for (flag, value) in [("--pred-convention", "metric"), ("--pred-scale", "0.001")] {
+        let o = run(&["--pred", p(&out["png"]), "--gt", p(&gt), flag, value]);
+        assert_eq!(o.status.code(), Some(2), "{flag}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains(flag), "{flag}");
+    }
 }

@@ -377,3 +377,64 @@ fn one_folder_holding_images_and_ground_truth() {
     let unmatched: Vec<&str> = p.unmatched.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(unmatched, vec!["0003.png"]);
 }
+
+#[test]
+fn far_capped_pixels_are_summed_per_method_and_reported() {
+    let pairs = vec![pair("0"), pair("1")];
+    // `none`: the first two pixels "beyond infinity" (zero or negative inverse depth) under
+    // align none; otherwise 0.1 % nearer than the truth, so nothing else reaches the cap.
+    let predict = |img: &DepthMap, m: Method| -> Result<Prediction, String> {
+        let mut inv: Vec<f32> = img.data.iter().map(|g| 1.001 / g).collect();
+        if m == Method::None {
+            inv[0] = -1.0;
+            inv[1] = 0.0;
+        }
+        Ok(Prediction {
+            map: DepthMap::new(8, 8, inv),
+            convention: Convention::InverseRelative,
+        })
+    };
+    let opts = EvalOptions {
+        align: Align::None,
+        ..EvalOptions::default()
+    };
+    let report = dataset::run(
+        &pairs,
+        &[Method::None, Method::Fusion],
+        &opts,
+        load,
+        predict,
+        || {},
+    );
+    assert_eq!(report.capped, vec![4, 0]);
+    // Scored at the cap (the largest ground truth, 7.3 m for image 0), not at min_depth.
+    let one = evaluate(
+        &predict(&gt_for("0").unwrap(), Method::None).unwrap().map,
+        &gt_for("0").unwrap(),
+        None,
+        &EvalOptions {
+            pred_convention: Convention::InverseRelative,
+            ..opts
+        },
+    )
+    .unwrap();
+    let g: Vec<f64> = gt_for("0")
+        .unwrap()
+        .data
+        .iter()
+        .map(|&v| f64::from(v))
+        .collect();
+    let cap = g.iter().copied().fold(f64::MIN, f64::max);
+    assert_eq!(one.alignment.cap, Some(cap));
+    // The two capped pixels are off by |g − cap| / g, the others by 0.1 %.
+    let want = ((cap - g[0]) / g[0] + (cap - g[1]) / g[1] + 62.0 * (1.0 - 1.0 / 1.001)) / 64.0;
+    assert!(
+        (one.metrics.abs_rel - want).abs() < 1e-6,
+        "{} vs {want}",
+        one.metrics.abs_rel
+    );
+    let md = table::markdown(&report);
+    assert!(md.contains("summed over pairs: none 4, fusion 0"), "{md}");
+    let v: serde_json::Value = serde_json::from_str(&table::json(&report)).unwrap();
+    assert_eq!(v["capped"], serde_json::json!({"none": 4, "fusion": 0}));
+}

@@ -283,17 +283,17 @@ fn none_on_an_inverse_relative_prediction_only_inverts() {
 }
 
 #[test]
-fn a_non_positive_inverse_is_clipped_to_min_depth_and_counted() {
-    // s·p + t = p here (align none), and p = −1 at the third pixel: no depth to invert to.
+fn a_non_positive_inverse_is_scored_at_the_far_cap_and_counted() {
+    // s·p + t = p here (align none), and p = −1 at the third pixel: "beyond infinity", so it
+    // is scored at the cap (the largest valid ground truth, 4 m), not at min_depth.
     let o = EvalOptions {
         min_depth: 0.5,
         ..opts(Align::None, Convention::InverseRelative)
     };
     let e = evaluate(&row(&[1.0, 0.5, -1.0]), &row(&[1.0, 2.0, 4.0]), None, &o).unwrap();
-    assert_eq!(e.alignment.clipped_low, 1);
-    // Third pixel scored as 0.5 m: |4 − 0.5|/4 = 0.875.
-    assert_close(e.metrics.abs_rel, 0.875 / 3.0, 1e-12);
-    assert_close(e.metrics.delta1, 2.0 / 3.0, 1e-12);
+    assert_eq!((e.alignment.capped, e.alignment.clipped_low), (1, 0));
+    assert_eq!(e.alignment.cap, Some(4.0));
+    assert_perfect(&e.metrics);
 }
 
 // --- validity: mask, bounds, non-finite values ---------------------------------------------

@@ -5,6 +5,7 @@
 mod codec_depth;
 mod codec_fuzz;
 mod codec_image;
+mod codec_meta;
 mod depth_cli;
 mod depth_math;
 mod depth_onnx;
@@ -21,6 +22,7 @@ mod enhance_cli;
 mod enhance_props;
 mod enhance_scene;
 mod enhance_steps;
+mod eval_cap;
 mod eval_cli;
 mod eval_dataset;
 mod eval_math;

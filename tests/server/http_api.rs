@@ -384,7 +384,7 @@ async fn evaluate_errors_then_success() {
             Part::bytes(http_support::gt_png16_zero(w, h)),
         )
         .part("image", Part::bytes(png(&scene(w, h))));
-    let body = problem(send(form, vec![]).await.unwrap(), 422).await;
+    let body = problem(send(form, vec![("gt_scale", "0.001")]).await.unwrap(), 422).await;
     assert!(body["detail"].as_str().unwrap().contains("valid"), "{body}");
     // Missing parts, unknown parts, both sources → 400.
     let form = Form::new().part("image", Part::bytes(png(&scene(w, h))));
@@ -402,7 +402,12 @@ async fn evaluate_errors_then_success() {
     .await;
     problem(send(ok(), vec![("min_depth", "-1")]).await.unwrap(), 400).await;
     let body = problem(
-        send(ok(), vec![("model", "no-such-model")]).await.unwrap(),
+        send(
+            ok(),
+            vec![("model", "no-such-model"), ("gt_scale", "0.001")],
+        )
+        .await
+        .unwrap(),
         404,
     )
     .await;

@@ -5,6 +5,7 @@
 mod deploy_manifests;
 mod http_api;
 mod http_errors;
+mod http_evaluate_files;
 mod http_load;
 mod http_ops;
 mod http_shutdown;
