@@ -13,14 +13,15 @@ use super::{CodecError, DepthFormat, encode, npy};
 use crate::depth::DepthMap;
 
 /// EXR compression: none, in scanline blocks. Lossless, so values come back bit-exact; a
-/// float depth map is mantissa noise to a compressor (ZIP saved 7 % for 100× the time on a
-/// 968×608 FLSea map), see `docs/benchmarks.md`.
+/// float depth map is mantissa noise to a compressor: on a 968×608 FLSea map ZIP16 saved 8.7 %
+/// for ~200× the time, RLE nothing (`docs/benchmarks.md`, "Encoder settings").
 pub const EXR_ENCODING: Encoding = Encoding::UNCOMPRESSED;
 
-/// Row filter of png16 maps; see `docs/benchmarks.md` for the measurement.
+/// Row filter of png16 maps: Paeth, the smallest file (as small as adaptive) at no measured
+/// cost over Sub/Up (`docs/benchmarks.md`, "Encoder settings").
 pub const PNG16_FILTER: png::Filter = png::Filter::Paeth;
 
-/// Row filter of colormap PNGs; see `docs/benchmarks.md` for the measurement.
+/// Row filter of colormap PNGs: Paeth, for the same reason.
 pub const COLORMAP_FILTER: png::Filter = png::Filter::Paeth;
 
 /// The png16 step in depth units per grey level: `range_max / 65535`. Reading a png16 file
