@@ -10,6 +10,13 @@ loads with ``--model DIR`` / ``--models PARENT``. Before writing the manifest th
 run in ONNX Runtime and compared with the PyTorch network (the authors' forward order) on
 the same inputs; a deviation above --tolerance fails the export. No network access: the
 architecture is built locally and nothing is downloaded.
+
+With --int8 auto (the default for 640×480 exports) the verified fp32 graph then goes through
+tools/optimize_udepth.py (INT8 QDQ, calibrated on synthetic frames plus any --calib-dir,
+gated on held-out frames: max |int8 − fp32| ≤ --int8-max-dev, default 0.01). When the gate
+passes, DIR/model.int8.onnx is written and DIR/manifest.toml serves it; when it fails, the
+tool says so and DIR/manifest.toml serves the fp32 graph. DIR/manifest.fp32.toml always
+describes the fp32 graph (``--models DIR/manifest.fp32.toml`` serves it explicitly).
 """
 
 from __future__ import annotations
@@ -17,7 +24,10 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -133,6 +143,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-condition", action="store_true", help="with --random-init: keep the raw init (nearly constant output)"
     )
+    ap.add_argument(
+        "--int8",
+        choices=("auto", "off"),
+        help="auto: also make the INT8 variant and serve it when it passes its gate, else fp32 "
+        "(default for 640x480); off: fp32 only (default for other sizes)",
+    )
+    ap.add_argument("--int8-max-dev", type=float, default=0.01, help="INT8 gate: max |int8 - fp32| on held-out frames")
+    ap.add_argument("--calib-dir", action="append", help="real images for INT8 calibration (repeatable)")
+    ap.add_argument("--eval-dir", action="append", help="real images for the INT8 held-out gate (repeatable)")
     args = ap.parse_args(argv)
     if args.opset < 17:
         ap.error("opset must be >= 17")
@@ -169,10 +188,10 @@ def main(argv: list[str] | None = None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     onnx_path = os.path.join(args.out, "model.onnx")
-    stale = os.path.join(args.out, "manifest.toml")
-    if os.path.exists(stale):
-        # a manifest must never describe a model.onnx that has not passed verification
-        os.remove(stale)
+    for stale in ("manifest.toml", "manifest.fp32.toml", "model.int8.onnx"):
+        # a manifest must never describe a graph that has not passed verification
+        if os.path.exists(os.path.join(args.out, stale)):
+            os.remove(os.path.join(args.out, stale))
     exporter = UDepth(head=args.head)
     exporter.load_state_dict(model.state_dict(), strict=True)
     exporter.eval()
@@ -209,8 +228,38 @@ def main(argv: list[str] | None = None) -> int:
             f"graph: fp32, head={args.head}; ONNX Runtime vs PyTorch max deviation {dev_depth:.2e}",
         ],
     )
-    print(f"wrote {os.path.join(args.out, 'manifest.toml')} (name {name})")
+    fp32_manifest = os.path.join(args.out, "manifest.fp32.toml")
+    shutil.copyfile(os.path.join(args.out, "manifest.toml"), fp32_manifest)
+    int8 = args.int8 or ("auto" if (w, h) == (640, 480) else "off")
+    if int8 == "auto":
+        picked = pick_int8(args, name)
+        print(picked)
+    print(f"wrote {os.path.join(args.out, 'manifest.toml')} (name {name}) and {fp32_manifest}")
     return 0
+
+
+def pick_int8(args, name: str) -> str:
+    """Run the INT8 tool on the fp32 folder; serve its graph only when it passed the gate."""
+    tool = os.path.join(os.path.dirname(os.path.abspath(__file__)), "optimize_udepth.py")
+    with tempfile.TemporaryDirectory(dir=args.out, prefix=".int8-") as work:
+        cmd = [sys.executable, tool, "--src", args.out, "--out", work, "--name", name, "--max-dev", str(args.int8_max_dev)]
+        for d in args.calib_dir or []:
+            cmd += ["--calib-dir", d]
+        for d in args.eval_dir or []:
+            cmd += ["--eval-dir", d]
+        print("INT8: " + " ".join(cmd[1:]), flush=True)
+        rc = subprocess.run(cmd).returncode
+        if rc != 0 or not os.path.exists(os.path.join(work, "manifest.toml")):
+            why = "its deviation gate failed" if os.path.exists(os.path.join(work, "manifest.rejected.toml")) else f"the INT8 tool exited {rc}"
+            return f"INT8 not served: {why}; manifest.toml serves the fp32 graph (see the INT8 lines above)"
+        shutil.move(os.path.join(work, "model.onnx"), os.path.join(args.out, "model.int8.onnx"))
+        with open(os.path.join(work, "manifest.toml"), encoding="utf-8") as f:
+            text = f.read()
+    text = text.replace('file = "model.onnx"', 'file = "model.int8.onnx"')
+    text = f"# served variant picked by tools/export_udepth.py --int8 auto: INT8 passed its gate (fp32: manifest.fp32.toml)\n{text}"
+    with open(os.path.join(args.out, "manifest.toml"), "w", encoding="utf-8") as f:
+        f.write(text)
+    return "INT8 passed its gate: manifest.toml serves model.int8.onnx (manifest.fp32.toml serves the fp32 graph)"
 
 
 if __name__ == "__main__":
