@@ -21,7 +21,7 @@ the paper's rule) or the authors' USOD10K constants (--tau authors). Predictions
 are upsampled bilinearly to the target's size before the labeled terms, as the authors' loss
 module does.
 
-Training: AdamW, linear warm-up then cosine decay, encoder at --encoder-lr-mult × --lr
+Training: AdamW, linear warm-up then cosine decay, gradient norm clipped to --clip-grad, encoder at --encoder-lr-mult × --lr
 (default 0.1 when fine-tuning, 1 from scratch); augmentation (random crop 60–100 % of the
 area, horizontal flip, per-channel gain and gamma, sensor noise) unless --no-augment;
 deterministic for a given --seed on one device and thread count (--time-budget, if it stops a
@@ -175,7 +175,7 @@ def validate(model, items, args, device, tau, near) -> dict:
 
     w, h = args.size
     model.eval()
-    rows, losses_ = [], []
+    rows, losses_, spreads = [], [], []
     with torch.no_grad():
         for it in items:
             rgb = F.interpolate(it["rgb"][None], size=(h, w), mode="bilinear", antialias=True).to(device)
@@ -185,6 +185,7 @@ def validate(model, items, args, device, tau, near) -> dict:
             up = F.interpolate(pred, size=(h, w), mode="bilinear", align_corners=True)
             total, _ = losses.combined(up, target, m, rgb, tau, args.deltas, args.alpha, args.lam)
             losses_.append(float(total))
+            spreads.append(float(pred.std()))
             full = F.interpolate(pred, size=it["depth"].shape[1:], mode="bilinear", align_corners=False)
             r = metrics(full[0, 0].cpu().numpy(), it["depth"][0].numpy(), max_depth=args.max_depth)
             if r is not None:
@@ -192,6 +193,8 @@ def validate(model, items, args, device, tau, near) -> dict:
     model.train()
     out = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]} if rows else {}
     out["loss"] = float(np.mean(losses_)) if losses_ else float("nan")
+    # a collapsed network (every pixel the same bin mixture) shows as a spread near 0
+    out["pred_std"] = float(np.mean(spreads)) if spreads else float("nan")
     return out
 
 
@@ -292,6 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--encoder-lr-mult", type=float, help="encoder lr factor (default 0.1 with --init, else 1)")
     ap.add_argument("--weight-decay", type=float, default=0.01)
     ap.add_argument("--warmup", type=float, default=0.05, help="warm-up fraction of the steps")
+    ap.add_argument("--clip-grad", type=float, default=1.0, help="max gradient norm (0 = off)")
     ap.add_argument("--delta-chi2", type=float, default=losses_default("chi2"))
     ap.add_argument("--delta-data", type=float, default=losses_default("data"))
     ap.add_argument("--delta-domain", type=float, default=losses_default("domain"))
@@ -425,6 +429,8 @@ def main(argv: list[str] | None = None) -> int:
                 terms["domain_unlabeled"] = tu["domain"]
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            if args.clip_grad > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip_grad)
             opt.step()
             step += 1
             done += 1
@@ -442,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
         entry = {"epoch": epoch + 1, "step": step, "elapsed_s": round(time.time() - t_start, 1), "train": train_terms, "val": vm}
         log["epochs"].append(entry)
         msg = " ".join(f"{k} {v:.4f}" for k, v in train_terms.items())
-        vmsg = " ".join(f"{k} {vm[k]:.4f}" for k in ("loss", "abs_rel", "rmse", "delta1") if k in vm)
+        vmsg = " ".join(f"{k} {vm[k]:.4f}" for k in ("loss", "abs_rel", "rmse", "delta1", "pred_std") if k in vm)
         print(f"epoch {epoch + 1}: train {msg} | val {vmsg or '-'} | {entry['elapsed_s']:.0f}s", flush=True)
         torch.save(model.state_dict(), os.path.join(args.out, "last.pth"))
         if score < best:
