@@ -34,6 +34,8 @@ import sys
 import time
 import tomllib
 
+import numpy as np
+
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from udepth.inputs import batch_nchw, load_image
@@ -69,6 +71,51 @@ def our_reference(checkpoint: str):
     return load_checkpoint(UDepth(head="reference"), checkpoint).eval()
 
 
+def check_deviation(args, net, space: str) -> None:
+    """Max |graph − PyTorch forward| of each model's served output (the issue's "checked by")."""
+    import onnxruntime as ort
+    import torch
+
+    from udepth.inputs import image_files
+
+    frames = image_files(args.dev_dir) if args.dev_dir else [args.image]
+    xs = [batch_nchw([load_image(p, 640, 480)], space) for p in frames]
+    with torch.no_grad():
+        refs = [net(torch.from_numpy(x))[1].numpy() for x in xs]
+    for m in args.model:
+        man_path = m if m.endswith(".toml") else os.path.join(m, "manifest.toml")
+        with open(man_path, "rb") as f:
+            man = tomllib.load(f)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = args.threads
+        sess = ort.InferenceSession(os.path.join(os.path.dirname(man_path), man["file"]), so, providers=["CPUExecutionProvider"])
+        devs = [float(np.abs(sess.run([man["output"]], {man["input"]: x})[0] - r).max()) for x, r in zip(xs, refs)]
+        print(f"deviation {m} ({man['file']}) vs PyTorch forward: max {max(devs):.3e} over {len(xs)} frames", flush=True)
+
+
+def run_python_ort(model: str, image: str, threads: int, frames: int) -> dict:
+    """The same measurement in Python onnxruntime: a fresh session, one warm-up, median run."""
+    import onnxruntime as ort
+
+    man_path = model if model.endswith(".toml") else os.path.join(model, "manifest.toml")
+    with open(man_path, "rb") as f:
+        man = tomllib.load(f)
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(os.path.join(os.path.dirname(man_path), man["file"]), so, providers=["CPUExecutionProvider"])
+    w, h = man["input_size"]
+    feed = {man["input"]: batch_nchw([load_image(image, w, h)], man["input_space"])}
+    sess.run([man["output"]], feed)
+    ts = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        sess.run([man["output"]], feed)
+        ts.append((time.perf_counter() - t0) * 1e3)
+    med = statistics.median(ts)
+    return {"infer_ms": med, "total_ms": med}
+
+
 def run_aquadepth(exe: str, model: str, image: str, threads: int, frames: int) -> dict:
     cmd = [exe, "bench", "depth", image, "--model", model, "--enhance", "none", "--refine", "none"]
     cmd += ["--size", "model", "--intra-threads", str(threads), "--frames", str(frames), "--warmup", "1"]
@@ -83,12 +130,23 @@ def main() -> int:
     ap.add_argument("--model", action="append", required=True, help="exported folder or manifest (repeatable)")
     ap.add_argument("--image", required=True)
     ap.add_argument("--aquadepth", default="target/release/aquadepth")
+    ap.add_argument(
+        "--python-ort",
+        action="store_true",
+        help="time the models in Python onnxruntime instead of aquadepth (no Rust build needed; "
+        "reported as infer only)",
+    )
     ap.add_argument("--authors-code", help="a clone of the authors' repository (uses its model/ package)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--frames", type=int, default=6, help="timed frames per side per round")
     ap.add_argument("--peak-gflops", type=float, default=332.8, help="machine fp32 peak (default: 2 cores × 2.6 GHz × 64)")
     ap.add_argument("--json", help="also write the raw results here")
+    ap.add_argument(
+        "--dev-dir",
+        help="also report each model's max |ONNX Runtime − PyTorch| on these frames (Python onnxruntime, "
+        "640×480; default: the bench frame only)",
+    )
     args = ap.parse_args()
 
     import torch
@@ -103,11 +161,15 @@ def main() -> int:
     x = torch.from_numpy(batch_nchw([load_image(args.image, 640, 480)], space))
     with torch.no_grad():
         net(x)
+    check_deviation(args, net, space)
     torch_ms: list[float] = []
     served: dict[str, dict[str, list[float]]] = {m: {"infer_ms": [], "total_ms": []} for m in args.model}
     for r in range(args.rounds):
         for m in args.model:
-            res = run_aquadepth(args.aquadepth, m, args.image, args.threads, args.frames)
+            if args.python_ort:
+                res = run_python_ort(m, args.image, args.threads, args.frames)
+            else:
+                res = run_aquadepth(args.aquadepth, m, args.image, args.threads, args.frames)
             served[m]["infer_ms"].append(res["infer_ms"])
             served[m]["total_ms"].append(res["total_ms"])
         ts = []
