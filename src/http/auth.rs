@@ -1,5 +1,7 @@
-//! Bearer-token authentication from `--api-keys-file` (SPEC §5): every route but `/healthz`
-//! and `/readyz` needs `Authorization: Bearer <token>` when keys are configured.
+//! Bearer-token authentication from `--api-keys-file` (SPEC §5): every route but `/healthz`,
+//! `/readyz` and the console page needs `Authorization: Bearer <token>` when keys are
+//! configured. `/stream` also takes the token as the `access_token` query parameter, because
+//! browsers cannot set headers on a WebSocket.
 //!
 //! Tokens are compared in constant time (`subtle`) against every configured key, without
 //! stopping at the first match, so timing reveals neither which key nor how much of it matched.
@@ -17,7 +19,17 @@ use super::state::AppState;
 use crate::ErrorKind;
 
 /// Paths that stay open with keys configured (probes must not need secrets).
-pub const OPEN_PATHS: &[&str] = &["/healthz", "/readyz"];
+/// The console (`/` and its assets) holds no data: it asks for the key and sends it itself.
+pub const OPEN_PATHS: &[&str] = &[
+    "/healthz",
+    "/readyz",
+    "/",
+    super::console::SCRIPT_PATH,
+    super::console::STYLE_PATH,
+];
+
+/// The path whose token may come in the query (WebSocket handshakes from browsers).
+pub const QUERY_TOKEN_PATH: &str = "/stream";
 
 /// The accepted tokens.
 #[derive(Clone)]
@@ -96,6 +108,21 @@ fn bearer_token(req: &Request) -> Option<&[u8]> {
     (!token.is_empty()).then_some(token)
 }
 
+/// The `access_token` query parameter of a `/stream` handshake, percent-decoded.
+fn query_token(req: &Request) -> Option<Vec<u8>> {
+    #[derive(serde::Deserialize)]
+    struct TokenQuery {
+        access_token: Option<String>,
+    }
+    if req.uri().path() != QUERY_TOKEN_PATH {
+        return None;
+    }
+    let q = axum::extract::Query::<TokenQuery>::try_from_uri(req.uri()).ok()?;
+    q.0.access_token
+        .filter(|t| !t.is_empty())
+        .map(String::into_bytes)
+}
+
 /// Middleware: 401 problem + `WWW-Authenticate: Bearer` unless the token is accepted.
 pub async fn require_key(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let Some(keys) = state.api_keys() else {
@@ -104,8 +131,11 @@ pub async fn require_key(State(state): State<AppState>, req: Request, next: Next
     if OPEN_PATHS.contains(&req.uri().path()) {
         return next.run(req).await;
     }
-    match bearer_token(&req) {
-        Some(token) if keys.accepts(token) => next.run(req).await,
+    let token = bearer_token(&req)
+        .map(<[u8]>::to_vec)
+        .or_else(|| query_token(&req));
+    match token {
+        Some(token) if keys.accepts(&token) => next.run(req).await,
         Some(_) => {
             let mut res = Problem::from_kind(
                 ErrorKind::Unauthorized,

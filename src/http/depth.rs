@@ -14,7 +14,7 @@ use super::problem::ApiError;
 use super::state::AppState;
 use crate::codec::DepthFormat;
 use crate::enhance::{EnhanceParams, Method};
-use crate::pipeline::{DepthOptions, OutputSize, Refine};
+use crate::pipeline::{DepthOptions, DepthResponse, OutputSize, Refine};
 
 /// Depth encodings.
 #[derive(utoipa::ToSchema)]
@@ -132,6 +132,34 @@ fn num(v: f32) -> HeaderValue {
     HeaderValue::from_str(&v.to_string()).unwrap_or_else(|_| HeaderValue::from_static("NaN"))
 }
 
+/// The headers describing a depth map (`Content-Type`, `X-Model`, `X-Depth-*`,
+/// `Server-Timing`): what `/depth` answers with and what `/stream` sends in its frame messages.
+pub fn response_headers(out: &DepthResponse) -> HeaderMap {
+    let info = &out.info;
+    let mut h = HeaderMap::new();
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(out.content_type),
+    );
+    h.insert(
+        "x-model",
+        HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")),
+    );
+    h.insert(
+        "x-depth-convention",
+        HeaderValue::from_static(info.convention.name()),
+    );
+    h.insert("x-depth-min", num(info.min));
+    h.insert("x-depth-max", num(info.max));
+    if out.format == DepthFormat::Png16 {
+        h.insert("x-depth-scale", num(info.range_max));
+    }
+    h.insert("x-depth-width", HeaderValue::from(info.width));
+    h.insert("x-depth-height", HeaderValue::from(info.height));
+    h.insert("server-timing", server_timing(&out.timings));
+    h
+}
+
 /// `POST /depth`
 #[utoipa::path(
     post,
@@ -185,29 +213,10 @@ pub async fn depth(
     let opts = options_of(&q)?;
     let format = depth_format(q.format.as_deref(), &headers)?;
     let out = state.services()?.depth(bytes, &opts, format).await?;
-    let info = &out.info;
+    let headers = response_headers(&out);
     let mut res = out.bytes.into_response();
-    let h = res.headers_mut();
-    h.insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static(out.content_type),
-    );
-    h.insert(
-        "x-model",
-        HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")),
-    );
-    h.insert(
-        "x-depth-convention",
-        HeaderValue::from_static(info.convention.name()),
-    );
-    h.insert("x-depth-min", num(info.min));
-    h.insert("x-depth-max", num(info.max));
-    if out.format == DepthFormat::Png16 {
-        h.insert("x-depth-scale", num(info.range_max));
-    }
-    h.insert("x-depth-width", HeaderValue::from(info.width));
-    h.insert("x-depth-height", HeaderValue::from(info.height));
-    h.insert("server-timing", server_timing(&out.timings));
-    h.insert(header::VARY, HeaderValue::from_static("accept"));
+    res.headers_mut().extend(headers);
+    res.headers_mut()
+        .insert(header::VARY, HeaderValue::from_static("accept"));
     Ok(res)
 }

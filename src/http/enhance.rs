@@ -11,6 +11,7 @@ use super::problem::ApiError;
 use super::state::AppState;
 use crate::codec::ImageFormat;
 use crate::enhance::{EnhanceParams, Method};
+use crate::pipeline::Encoded;
 
 /// Enhancement methods, as the query accepts them (documentation of [`Method`]).
 #[derive(utoipa::ToSchema)]
@@ -101,6 +102,20 @@ pub fn server_timing(t: &crate::pipeline::Timings) -> HeaderValue {
     HeaderValue::from_str(&text).unwrap_or_else(|_| HeaderValue::from_static(""))
 }
 
+/// The headers describing an enhanced image (`Content-Type`, `Server-Timing`,
+/// `X-Enhance-Method`): what `/enhance` answers with and what `/stream` sends in its frame
+/// messages.
+pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
+    let mut h = HeaderMap::new();
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static(out.content_type),
+    );
+    h.insert("server-timing", server_timing(&out.timings));
+    h.insert("x-enhance-method", HeaderValue::from_static(method.name()));
+    h
+}
+
 /// `POST /enhance`
 #[utoipa::path(
     post,
@@ -143,17 +158,10 @@ pub async fn enhance(
     let params = params_of(&q)?;
     let format = image_format(q.format.as_deref(), &headers)?;
     let out = state.services()?.enhance(bytes, params, format).await?;
+    let headers = response_headers(&out, params.method);
     let mut res = out.bytes.into_response();
-    let h = res.headers_mut();
-    h.insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static(out.content_type),
-    );
-    h.insert("server-timing", server_timing(&out.timings));
-    h.insert(
-        "x-enhance-method",
-        HeaderValue::from_static(params.method.name()),
-    );
-    h.insert(header::VARY, HeaderValue::from_static("accept"));
+    res.headers_mut().extend(headers);
+    res.headers_mut()
+        .insert(header::VARY, HeaderValue::from_static("accept"));
     Ok(res)
 }

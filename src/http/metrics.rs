@@ -93,6 +93,21 @@ fn describe() {
         "aquadepth_rejections_total",
         "Jobs refused or dropped, by pool and reason"
     );
+    use super::stream;
+    metrics::describe_gauge!(stream::STREAMS_OPEN, "Open /stream connections");
+    metrics::describe_counter!(stream::FRAMES_RECEIVED, "Frames received over /stream");
+    metrics::describe_counter!(
+        stream::FRAMES_ANSWERED,
+        "Frames answered over /stream with an output"
+    );
+    metrics::describe_counter!(
+        stream::FRAMES_FAILED,
+        "Frames answered over /stream with a problem"
+    );
+    metrics::describe_counter!(
+        stream::FRAMES_DROPPED,
+        "Frames replaced by a newer one on /stream and never answered"
+    );
 }
 
 /// Middleware: count every response and time it. The endpoint label is the matched route
@@ -126,7 +141,8 @@ pub async fn track(req: Request, next: Next) -> Response {
     description = "Prometheus text exposition (version 0.0.4): `aquadepth_http_requests_total{endpoint,method,status}`, \
         `aquadepth_http_request_duration_seconds{endpoint,method}`, `aquadepth_http_requests_in_flight`, and the engine's \
         `aquadepth_queue_depth{pool}`, `aquadepth_queue_wait_seconds{pool}`, `aquadepth_inference_seconds{model}`, \
-        `aquadepth_batch_size{model}`, `aquadepth_rejections_total{pool,reason}`.",
+        `aquadepth_batch_size{model}`, `aquadepth_rejections_total{pool,reason}`, and for `/stream` \
+        `aquadepth_streams_open`, `aquadepth_stream_frames_{received,answered,failed,dropped}_total`.",
     responses(
         (status = 200, description = "Prometheus text exposition", content_type = "text/plain; version=0.0.4", body = String),
     )

@@ -24,6 +24,7 @@ use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
 
 pub mod auth;
+pub mod console;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
@@ -36,6 +37,7 @@ pub mod openapi;
 pub mod problem;
 pub mod shutdown;
 pub mod state;
+pub mod stream;
 
 pub use state::{AppState, Phase};
 
@@ -51,6 +53,8 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/metrics"),
     ("GET", "/openapi.json"),
     ("GET", "/docs"),
+    ("GET", "/stream"),
+    ("GET", "/"),
 ];
 
 /// Headroom added to the queue timeout for the whole-request time limit (upload, decode,
@@ -64,11 +68,13 @@ pub fn routes(state: &AppState) -> Router<AppState> {
         .route("/enhance", post(enhance::enhance))
         .route("/depth", post(depth::depth))
         .route("/evaluate", post(evaluate::evaluate))
+        .route("/stream", get(stream::stream))
         .route_layer(from_fn_with_state(
             state.clone(),
             layers::refuse_while_draining,
         ));
-    work.route("/healthz", get(health::healthz))
+    work.merge(console::routes())
+        .route("/healthz", get(health::healthz))
         .route("/models", get(models::models))
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(metrics::metrics_handler))
@@ -128,6 +134,14 @@ pub async fn serve_router(
     )
     .with_graceful_shutdown(signal)
     .into_future();
+    // Upgraded `/stream` connections are not followed by axum's graceful shutdown: they close
+    // themselves once draining starts (after their frame in work), and are waited for here.
+    let streams_state = state.clone();
+    let server = async move {
+        let res = server.await;
+        streams_state.streams_closed().await;
+        res
+    };
     let deadline = async move {
         match began_rx.await {
             Ok(_) => tokio::time::sleep(grace).await,

@@ -63,12 +63,14 @@ pub const SECURITY_SCHEME: &str = "bearer";
         super::enhance::enhance,
         super::depth::depth,
         super::evaluate::evaluate,
+        super::stream::stream,
         super::health::healthz,
         super::health::readyz,
         super::models::models,
         super::metrics::metrics_handler,
         openapi_json,
         docs,
+        super::console::page,
     ),
     components(schemas(
         Problem,
@@ -93,7 +95,8 @@ fn error_statuses(path: &str) -> &'static [u16] {
     match path {
         "/enhance" => &[400, 401, 413, 415, 422, 500, 503, 504],
         "/depth" | "/evaluate" => &[400, 401, 404, 413, 415, 422, 500, 503, 504],
-        "/healthz" | "/readyz" => &[],
+        "/healthz" | "/readyz" | "/" => &[],
+        "/stream" => &[400, 401, 404, 503],
         _ => &[401],
     }
 }

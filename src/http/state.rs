@@ -51,6 +51,11 @@ struct Inner {
     phase: AtomicU8,
     metrics: PrometheusHandle,
     started: Instant,
+    /// Cancelled when draining starts: open `/stream` connections finish their frame in work
+    /// and close (axum's graceful shutdown does not follow upgraded connections).
+    draining: tokio_util::sync::CancellationToken,
+    /// How many `/stream` connections are open; the server waits for zero before it returns.
+    streams: tokio::sync::watch::Sender<usize>,
 }
 
 /// Cheap to clone; handed to every handler.
@@ -72,6 +77,8 @@ impl AppState {
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
                 metrics,
                 started: Instant::now(),
+                draining: tokio_util::sync::CancellationToken::new(),
+                streams: tokio::sync::watch::Sender::new(0),
             }),
         }
     }
@@ -144,6 +151,33 @@ impl AppState {
             .fetch_update(Ordering::AcqRel, Ordering::Acquire, |cur| {
                 (Phase::from_u8(cur) != Phase::Draining).then_some(phase.as_u8())
             });
+        if self.is_draining() {
+            self.inner.draining.cancel();
+        }
+    }
+
+    /// Resolves once draining has started.
+    pub fn draining(&self) -> tokio_util::sync::WaitForCancellationFutureOwned {
+        self.inner.draining.clone().cancelled_owned()
+    }
+
+    /// Count an open `/stream` connection until the returned guard drops.
+    pub fn open_stream(&self) -> StreamGuard {
+        self.inner.streams.send_modify(|n| *n += 1);
+        StreamGuard {
+            state: self.clone(),
+        }
+    }
+
+    /// `/stream` connections open now.
+    pub fn open_streams(&self) -> usize {
+        *self.inner.streams.borrow()
+    }
+
+    /// Resolves when no `/stream` connection is open.
+    pub async fn streams_closed(&self) {
+        let mut rx = self.inner.streams.subscribe();
+        let _ = rx.wait_for(|n| *n == 0).await;
     }
 
     pub fn is_draining(&self) -> bool {
@@ -176,5 +210,19 @@ impl AppState {
             .models()
             .shutdown(until.saturating_duration_since(Instant::now()));
         cpu && models
+    }
+}
+
+/// An open `/stream` connection, counted in [`AppState::open_streams`] while it lives.
+pub struct StreamGuard {
+    state: AppState,
+}
+
+impl Drop for StreamGuard {
+    fn drop(&mut self) {
+        self.state
+            .inner
+            .streams
+            .send_modify(|n| *n = n.saturating_sub(1));
     }
 }

@@ -111,7 +111,9 @@ async fn openapi_json_equals_the_committed_file_and_documents_every_route() {
         let op = &doc["paths"][path][method.to_ascii_lowercase()];
         assert!(op.is_object(), "{method} {path} is not documented");
         assert!(
-            op["responses"]["200"].is_object() || op["responses"]["303"].is_object(),
+            ["200", "303", "101"]
+                .iter()
+                .any(|s| op["responses"][s].is_object()),
             "{method} {path}"
         );
     }

@@ -4,8 +4,10 @@
 
 mod deploy_manifests;
 mod http_api;
+mod http_console;
 mod http_errors;
 mod http_load;
 mod http_ops;
 mod http_shutdown;
+mod http_stream;
 mod http_support;

@@ -1,0 +1,411 @@
+// aquadepth operator console: plain JavaScript over this server's API, no framework and
+// nothing from outside (the page's Content-Security-Policy forbids it).
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const state = { key: sessionStorage.getItem("aquadepth-key") || "", urls: {}, live: null };
+
+// Matplotlib's inferno at eleven stops: the server's `format=colormap` uses the same map,
+// dark at the map's minimum and bright at its maximum.
+const INFERNO = ["#000004", "#160b39", "#420a68", "#6a176e", "#932667", "#bc3754",
+  "#dd513a", "#f37819", "#fca50a", "#f6d746", "#fcffa4"];
+
+function authHeaders() {
+  return state.key ? { Authorization: "Bearer " + state.key } : {};
+}
+
+// A problem+json body as one readable line (its `detail`), else the status text.
+async function problemText(res) {
+  try {
+    const p = await res.json();
+    if (p && p.detail) return `${p.title || res.status}: ${p.detail}`;
+  } catch (_) { /* not JSON */ }
+  return `${res.status} ${res.statusText}`;
+}
+
+function showError(text) {
+  const box = $("error");
+  box.textContent = text;
+  box.hidden = !text;
+}
+
+async function api(path, options = {}) {
+  const res = await fetch(path, { ...options, headers: { ...authHeaders(), ...(options.headers || {}) } });
+  if (res.status === 401) $("key-box").hidden = false;
+  if (!res.ok) throw new Error(await problemText(res));
+  return res;
+}
+
+function setUrl(slot, blob) {
+  if (state.urls[slot]) URL.revokeObjectURL(state.urls[slot]);
+  state.urls[slot] = blob ? URL.createObjectURL(blob) : "";
+  return state.urls[slot];
+}
+
+// ---------------------------------------------------------------- status: /readyz, /models
+async function refreshStatus() {
+  const ready = $("ready");
+  try {
+    const res = await fetch("/readyz");
+    const body = await res.json();
+    ready.textContent = body.ready ? "ready" : `${body.phase}: ${body.reasons.join("; ")}`;
+    ready.dataset.state = body.ready ? "ready" : "not-ready";
+  } catch (e) {
+    ready.textContent = "unreachable";
+    ready.dataset.state = "not-ready";
+  }
+  try {
+    const res = await api("/models");
+    const list = await res.json();
+    const models = list.models || [];
+    const select = $("model");
+    const current = select.value || list.default_model;
+    select.replaceChildren();
+    const names = [];
+    const parts = [];
+    for (const m of models) {
+      parts.push(m.error ? `${m.name}: ${m.status} (${m.error})` : `${m.name}: ${m.status}`);
+      if (m.status === "ready" && !names.includes(m.name)) names.push(m.name);
+    }
+    if (!names.includes("prior")) names.unshift("prior");
+    for (const n of names) select.add(new Option(n, n, false, n === current));
+    $("models-state").textContent = parts.join(", ");
+  } catch (e) {
+    $("models-state").textContent = e.message;
+  }
+}
+
+// ---------------------------------------------------------------- upload mode
+function serverTiming(res) {
+  const out = {};
+  for (const part of (res.headers.get("server-timing") || "").split(",")) {
+    const m = part.trim().match(/^([\w-]+);dur=([\d.]+)/);
+    if (m) out[m[1]] = Number(m[2]);
+  }
+  return out;
+}
+
+function fmt(v) {
+  if (!Number.isFinite(v)) return String(v);
+  const a = Math.abs(v);
+  return a !== 0 && (a < 0.01 || a >= 1000) ? v.toExponential(2) : v.toFixed(3);
+}
+
+function drawColorbar(min, max, convention) {
+  const canvas = $("colorbar-canvas");
+  const ctx = canvas.getContext("2d");
+  const grad = ctx.createLinearGradient(0, 0, canvas.width, 0);
+  INFERNO.forEach((c, i) => grad.addColorStop(i / (INFERNO.length - 1), c));
+  ctx.fillStyle = grad;
+  ctx.fillRect(0, 0, canvas.width, canvas.height);
+  $("cb-min").textContent = fmt(min);
+  $("cb-mid").textContent = fmt((min + max) / 2);
+  $("cb-max").textContent = fmt(max);
+  $("cb-unit").textContent = convention === "metric"
+    ? "depth in metres (m)"
+    : "relative inverse depth, unitless (larger = nearer)";
+  $("colorbar").hidden = false;
+}
+
+function timingTable(enh, dep) {
+  const body = $("timings").tBodies[0];
+  body.replaceChildren();
+  const stages = [...new Set([...Object.keys(enh), ...Object.keys(dep)])];
+  for (const s of stages) {
+    const tr = body.insertRow();
+    tr.insertCell().textContent = s;
+    tr.insertCell().textContent = s in enh ? enh[s].toFixed(1) : "";
+    tr.insertCell().textContent = s in dep ? dep[s].toFixed(1) : "";
+  }
+  $("timings").hidden = false;
+}
+
+const METRIC_KEYS = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "silog", "delta1", "delta2", "delta3", "valid_pixels"];
+
+function metricsTable(result) {
+  const table = $("metrics");
+  const head = table.tHead;
+  head.replaceChildren();
+  const hr = head.insertRow();
+  for (const k of ["method", ...METRIC_KEYS]) {
+    const th = document.createElement("th");
+    th.scope = "col";
+    th.textContent = k;
+    hr.appendChild(th);
+  }
+  const body = table.tBodies[0];
+  body.replaceChildren();
+  for (const r of result.results) {
+    const tr = body.insertRow();
+    tr.insertCell().textContent = r.method;
+    for (const k of METRIC_KEYS) tr.insertCell().textContent = r[k] === undefined ? "" : fmt(r[k]);
+  }
+  $("metrics-model").textContent = result.model;
+  table.hidden = false;
+}
+
+async function runUpload() {
+  const file = $("image-file").files[0];
+  if (!file) { showError("Pick or drop an image first."); return; }
+  showError("");
+  const method = $("method").value;
+  const model = $("model").value;
+  const refine = $("refine").value;
+  $("img-original").src = setUrl("original", file);
+  const body = await file.arrayBuffer();
+  const type = file.type || "application/octet-stream";
+  $("run").disabled = true;
+  try {
+    const [enh, dep] = await Promise.all([
+      api(`/enhance?method=${encodeURIComponent(method)}&format=png`, { method: "POST", body, headers: { "Content-Type": type } }),
+      api(`/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(method)}&refine=${encodeURIComponent(refine)}`,
+        { method: "POST", body, headers: { "Content-Type": type } }),
+    ]);
+    $("img-enhanced").src = setUrl("enhanced", await enh.blob());
+    $("enh-method").textContent = `(${enh.headers.get("x-enhance-method")})`;
+    $("img-depth").src = setUrl("depth", await dep.blob());
+    $("depth-model").textContent = `(${dep.headers.get("x-model")}, ${dep.headers.get("x-depth-convention")})`;
+    drawColorbar(Number(dep.headers.get("x-depth-min")), Number(dep.headers.get("x-depth-max")), dep.headers.get("x-depth-convention"));
+    timingTable(serverTiming(enh), serverTiming(dep));
+    const gt = $("gt-file").files[0];
+    $("metrics").hidden = true;
+    if (gt) {
+      const form = new FormData();
+      form.append("image", file);
+      form.append("ground_truth", gt);
+      let q = `compare=none,ghe,unsharp,fusion&model=${encodeURIComponent(model)}`;
+      const scale = $("gt-scale").value.trim();
+      if (scale) q += `&gt_scale=${encodeURIComponent(scale)}`;
+      const ev = await api(`/evaluate?${q}`, { method: "POST", body: form });
+      metricsTable(await ev.json());
+    }
+  } catch (e) {
+    showError(e.message);
+  } finally {
+    $("run").disabled = false;
+  }
+}
+
+function setupDrop() {
+  const drop = $("drop");
+  drop.addEventListener("dragover", (e) => { e.preventDefault(); drop.classList.add("over"); });
+  drop.addEventListener("dragleave", () => drop.classList.remove("over"));
+  drop.addEventListener("drop", (e) => {
+    e.preventDefault();
+    drop.classList.remove("over");
+    const files = [...e.dataTransfer.files];
+    // The first image-looking file is the image; another file is the ground truth.
+    const image = files.find((f) => /^image\/(png|jpeg|tiff|webp)$/.test(f.type)) || files[0];
+    const gt = files.find((f) => f !== image);
+    const put = (input, f) => { const dt = new DataTransfer(); dt.items.add(f); input.files = dt.files; };
+    if (image) put($("image-file"), image);
+    if (gt) put($("gt-file"), gt);
+    if (image) runUpload();
+  });
+}
+
+// ---------------------------------------------------------------- live mode over /stream
+function streamUrl(mode) {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const q = new URLSearchParams({ mode });
+  if (mode === "depth") {
+    q.set("format", "colormap");
+    q.set("model", $("model").value);
+    q.set("enhance", $("method").value);
+    q.set("refine", $("refine").value);
+  } else {
+    q.set("method", $("method").value);
+    q.set("format", "jpeg");
+  }
+  if (state.key) q.set("access_token", state.key);
+  return `${proto}//${location.host}/stream?${q}`;
+}
+
+function liveStats(l) {
+  $("live-sent").textContent = l.sent;
+  $("live-answered").textContent = l.answered;
+  $("live-dropped").textContent = l.dropped;
+  $("live-failed").textContent = l.failed;
+  const now = performance.now();
+  l.answerTimes = l.answerTimes.filter((t) => now - t < 2000);
+  if (l.answerTimes.length > 1) $("live-fps").textContent = (l.answerTimes.length / 2).toFixed(1);
+  if (l.latencies.length) {
+    const recent = l.latencies.slice(-30);
+    const mean = recent.reduce((a, b) => a + b, 0) / recent.length;
+    $("live-latency").textContent = `${recent[recent.length - 1].toFixed(0)} (mean ${mean.toFixed(0)})`;
+  }
+}
+
+function frameSource() {
+  const video = $("video-file").files[0];
+  const frames = [...$("frames-file").files, ...$("frames-dir").files]
+    .filter((f) => /\.(png|jpe?g|webp|tiff?)$/i.test(f.name))
+    .sort((a, b) => a.name.localeCompare(b.name, undefined, { numeric: true }));
+  if (frames.length) return { kind: "frames", frames };
+  if (video) return { kind: "video", video };
+  return null;
+}
+
+// Show an image file on the canvas; the file's own bytes are what is sent (no re-encoding).
+async function showFrame(file, canvas) {
+  const bitmap = await createImageBitmap(file);
+  canvas.width = bitmap.width;
+  canvas.height = bitmap.height;
+  canvas.getContext("2d").drawImage(bitmap, 0, 0);
+  bitmap.close();
+  return file;
+}
+
+function canvasBlob(canvas) {
+  return new Promise((resolve) => canvas.toBlob(resolve, "image/jpeg", 0.85));
+}
+
+function startLive() {
+  const source = frameSource();
+  if (!source) { showError("Pick a video file or some frames first."); return; }
+  showError("");
+  const mode = $("live-mode").value;
+  const fps = Number($("fps").value);
+  const canvas = $("live-canvas");
+  const l = { ws: null, sent: 0, answered: 0, dropped: 0, failed: 0, sentAt: new Map(), latencies: [],
+    answerTimes: [], pendingMeta: null, timer: null, total: source.kind === "frames" ? source.frames.length : Infinity,
+    lastAnswered: -1, finished: false };
+  state.live = l;
+  const ws = new WebSocket(streamUrl(mode));
+  ws.binaryType = "blob";
+  l.ws = ws;
+  $("live-state").textContent = "connecting";
+  $("live-start").disabled = true;
+  $("live-stop").disabled = false;
+
+  const finish = (text) => {
+    if (l.finished) return;
+    l.finished = true;
+    clearTimeout(l.timer);
+    if (source.kind === "video") $("video").pause();
+    $("live-state").textContent = text;
+    $("live-start").disabled = false;
+    $("live-stop").disabled = true;
+    if (ws.readyState === WebSocket.OPEN) ws.close(1000, "done");
+  };
+  l.finish = finish;
+
+  const send = (blob) => {
+    if (ws.readyState !== WebSocket.OPEN) return;
+    l.sentAt.set(l.sent, performance.now());
+    ws.send(blob);
+    l.sent += 1;
+    liveStats(l);
+  };
+
+  const done = (frame) => {
+    // Everything is in when the answer to the last frame sent has arrived.
+    if (source.kind === "frames" && l.sent === l.total && frame === l.total - 1) finish("done");
+  };
+
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") {
+      const msg = JSON.parse(ev.data);
+      l.dropped += msg.dropped || 0;
+      if (msg.status) {
+        l.failed += 1;
+        showError(`frame ${msg.frame}: ${msg.title}: ${msg.detail}`);
+        done(msg.frame);
+        liveStats(l);
+      } else {
+        l.pendingMeta = msg;
+      }
+      return;
+    }
+    const meta = l.pendingMeta;
+    l.pendingMeta = null;
+    if (!meta) return;
+    l.answered += 1;
+    l.lastAnswered = meta.frame;
+    const sentAt = l.sentAt.get(meta.frame);
+    for (const k of l.sentAt.keys()) if (k <= meta.frame) l.sentAt.delete(k);
+    const now = performance.now();
+    if (sentAt !== undefined) l.latencies.push(now - sentAt);
+    l.answerTimes.push(now);
+    $("live-out").src = setUrl("live", ev.data);
+    $("live-frame").textContent = `#${meta.frame}`;
+    liveStats(l);
+    done(meta.frame);
+  };
+  ws.onerror = () => showError("The stream could not be opened or broke (is an API key needed?).");
+  ws.onclose = (ev) => finish(ev.code === 1000 || ev.code === 1005 ? (l.finished ? "done" : "closed") : `closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`);
+
+  ws.onopen = async () => {
+    $("live-state").textContent = "streaming";
+    const interval = fps > 0 ? 1000 / fps : 0;
+    if (source.kind === "frames") {
+      let i = 0;
+      const next = async () => {
+        if (l.finished || i >= source.frames.length) return;
+        const file = source.frames[i++];
+        send(await showFrame(file, canvas));
+        l.timer = setTimeout(next, interval);
+      };
+      next();
+    } else {
+      const video = $("video");
+      video.src = setUrl("video", source.video);
+      video.onended = () => { l.total = l.sent; if (l.lastAnswered >= l.sent - 1) finish("done"); };
+      await video.play().catch((e) => showError(`cannot play the video: ${e.message}`));
+      const grab = async () => {
+        if (l.finished || video.ended) return;
+        canvas.width = video.videoWidth || 640;
+        canvas.height = video.videoHeight || 480;
+        canvas.getContext("2d").drawImage(video, 0, 0, canvas.width, canvas.height);
+        // The browser buffering frames would hide latency from the server's latest-frame-wins.
+        if (ws.bufferedAmount === 0) send(await canvasBlob(canvas));
+        l.timer = setTimeout(grab, interval || 1000 / 30);
+      };
+      grab();
+    }
+  };
+}
+
+// ---------------------------------------------------------------- tabs, keys, wiring
+function selectTab(which) {
+  for (const name of ["upload", "live"]) {
+    const tab = $(`tab-${name}`);
+    const on = name === which;
+    tab.setAttribute("aria-selected", String(on));
+    tab.tabIndex = on ? 0 : -1;
+    $(name).hidden = !on;
+  }
+}
+
+function init() {
+  $("tab-upload").addEventListener("click", () => selectTab("upload"));
+  $("tab-live").addEventListener("click", () => selectTab("live"));
+  for (const id of ["tab-upload", "tab-live"]) {
+    $(id).addEventListener("keydown", (e) => {
+      if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
+        const other = id === "tab-upload" ? "live" : "upload";
+        selectTab(other);
+        $(`tab-${other}`).focus();
+      }
+    });
+  }
+  $("run").addEventListener("click", runUpload);
+  $("image-file").addEventListener("change", runUpload);
+  $("refresh").addEventListener("click", refreshStatus);
+  $("live-start").addEventListener("click", startLive);
+  $("live-stop").addEventListener("click", () => state.live && state.live.finish("stopped"));
+  $("api-key").value = state.key;
+  if (state.key) $("key-box").hidden = false;
+  const saveKey = () => {
+    state.key = $("api-key").value.trim();
+    sessionStorage.setItem("aquadepth-key", state.key);
+    refreshStatus();
+  };
+  $("key-save").addEventListener("click", saveKey);
+  $("api-key").addEventListener("keydown", (e) => { if (e.key === "Enter") saveKey(); });
+  setupDrop();
+  refreshStatus();
+  setInterval(refreshStatus, 10000);
+}
+
+document.addEventListener("DOMContentLoaded", init);

@@ -1,0 +1,382 @@
+//! The operator console (`GET /`): its assets are served by the binary with nothing from
+//! outside, and a real headless Chromium, driven over WebDriver (chromedriver), loads it
+//! without console errors, shows the three panels and the colour bar after an upload, and
+//! runs a short frame sequence through `/stream` live. Screenshots of each state are kept in
+//! a temporary folder whose path the test prints.
+
+use crate::http_support::{Server, gt_png16_mm, png, scene};
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use std::panic::AssertUnwindSafe;
+
+use fantoccini::{Client, ClientBuilder, Locator};
+use futures_util::FutureExt;
+use serde_json::{Value, json};
+
+const ASSETS: [(&str, &str); 3] = [
+    ("/", "text/html; charset=utf-8"),
+    ("/console/console.js", "text/javascript; charset=utf-8"),
+    ("/console/console.css", "text/css; charset=utf-8"),
+];
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_console_and_its_assets_come_from_the_binary_and_reference_nothing_outside() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = dir.path().join("keys");
+    std::fs::write(&keys, "k3y\n").unwrap();
+    // With keys configured the page still loads: it asks for the key itself.
+    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let mut total = 0;
+    for (path, content_type) in ASSETS {
+        let res = s.client.get(s.url(path)).send().await.unwrap();
+        assert_eq!(res.status(), 200, "{path}");
+        assert_eq!(res.headers()["content-type"], content_type, "{path}");
+        let csp = res.headers()["content-security-policy"].to_str().unwrap();
+        assert!(csp.contains("default-src 'none'"), "{csp}");
+        assert!(csp.contains("connect-src 'self'"), "{csp}");
+        let text = res.text().await.unwrap();
+        total += text.len();
+        for outside in [
+            "http://",
+            "https://",
+            "src=\"//",
+            "href=\"//",
+            "url(",
+            "@import",
+        ] {
+            assert!(!text.contains(outside), "{path} references {outside:?}");
+        }
+    }
+    assert!(total < 200 * 1024, "the console weighs {total} bytes");
+    let page = s
+        .client
+        .get(s.url("/"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for asset in ["/console/console.js", "/console/console.css"] {
+        assert!(page.contains(asset), "the page loads {asset}");
+    }
+    // The API behind it still needs the key.
+    let res = s.client.get(s.url("/models")).send().await.unwrap();
+    assert_eq!(res.status(), 401);
+}
+
+/// A free TCP port on the loopback interface (for chromedriver).
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn find_program(names: &[&str]) -> PathBuf {
+    for name in names {
+        for dir in ["/usr/bin", "/usr/lib/chromium", "/usr/local/bin"] {
+            let p = Path::new(dir).join(name);
+            if p.is_file() {
+                return p;
+            }
+        }
+    }
+    panic!(
+        "{names:?} not found: install Debian's chromium and chromium-driver \
+         (scripts/test.sh does: apt-get install -y chromium chromium-driver)"
+    );
+}
+
+/// chromedriver, killed when dropped.
+struct Driver {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+async fn start_driver() -> Driver {
+    let port = free_port();
+    let child = Command::new(find_program(&["chromedriver"]))
+        .arg(format!("--port={port}"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromedriver starts");
+    let driver = Driver {
+        child,
+        url: format!("http://127.0.0.1:{port}"),
+    };
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "chromedriver never listened"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    driver
+}
+
+async fn start_browser(driver: &Driver, profile: &Path) -> Client {
+    let chromium = find_program(&["chromium", "chromium-browser"]);
+    let caps = json!({
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": chromium,
+            "args": [
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--no-first-run",
+                "--no-default-browser-check",
+                "--window-size=1400,1000",
+                format!("--user-data-dir={}", profile.display()),
+            ],
+        },
+        "goog:loggingPrefs": { "browser": "ALL" },
+    });
+    let Value::Object(caps) = caps else {
+        unreachable!()
+    };
+    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&driver.url)
+        .await
+        .expect("a Chromium session")
+}
+
+/// The browser's console entries since the last call (chromedriver's log endpoint).
+async fn console_log(driver: &Driver, browser: &Client) -> Vec<Value> {
+    let id = browser.session_id().await.unwrap().expect("a session id");
+    let res = reqwest::Client::builder()
+        .no_proxy()
+        .build()
+        .unwrap()
+        .post(format!("{}/session/{id}/se/log", driver.url))
+        .json(&json!({ "type": "browser" }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200, "chromedriver's log endpoint");
+    let body: Value = res.json().await.unwrap();
+    body["value"].as_array().cloned().unwrap_or_default()
+}
+
+fn errors(log: &[Value]) -> Vec<&Value> {
+    log.iter().filter(|e| e["level"] == "SEVERE").collect()
+}
+
+async fn js(browser: &Client, script: &str) -> Value {
+    browser.execute(script, vec![]).await.unwrap()
+}
+
+/// Poll `script` until it returns true.
+async fn wait_until(browser: &Client, what: &str, script: &str, limit: Duration) {
+    let start = Instant::now();
+    loop {
+        if js(browser, script).await == Value::Bool(true) {
+            return;
+        }
+        if start.elapsed() > limit {
+            let error = js(
+                browser,
+                "return document.getElementById('error').textContent",
+            )
+            .await;
+            panic!("timed out waiting for {what} (page error box: {error})");
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn screenshot(browser: &Client, dir: &Path, name: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, browser.screenshot().await.unwrap()).unwrap();
+    println!("screenshot: {}", path.display());
+    path
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn headless_chromium_uploads_an_image_and_runs_a_live_stream() {
+    let s = Server::start(&["--workers", "1"]).await;
+    let driver = start_driver().await;
+    // Kept after the test so the screenshots can be looked at.
+    let dir = tempfile::Builder::new()
+        .prefix("aquadepth-console-")
+        .tempdir()
+        .unwrap()
+        .keep();
+    let profile = dir.join("profile");
+    let browser = start_browser(&driver, &profile).await;
+
+    // Catch a failed assertion so the browser is closed (chromedriver alone would leave
+    // Chromium running), then fail with it.
+    let result = AssertUnwindSafe(async {
+        browser.goto(&s.url("/")).await.unwrap();
+        wait_until(
+            &browser,
+            "readiness",
+            "return document.getElementById('ready').dataset.state === 'ready'",
+            Duration::from_secs(30),
+        )
+        .await;
+        let models = js(&browser, "return document.getElementById('models-state').textContent").await;
+        assert!(models.as_str().unwrap().contains("prior"), "{models}");
+        screenshot(&browser, &dir, "1-loaded.png").await;
+
+        // Upload: the image and its ground truth (16-bit PNG in millimetres).
+        let (w, h) = (240u32, 180u32);
+        let image_path = dir.join("scene.png");
+        std::fs::write(&image_path, png(&scene(w, h))).unwrap();
+        let gt_path = dir.join("scene-gt.png");
+        std::fs::write(&gt_path, gt_png16_mm(w, h)).unwrap();
+        browser
+            .find(Locator::Id("gt-file"))
+            .await
+            .unwrap()
+            .send_keys(gt_path.to_str().unwrap())
+            .await
+            .unwrap();
+        browser
+            .find(Locator::Id("gt-scale"))
+            .await
+            .unwrap()
+            .send_keys("0.001")
+            .await
+            .unwrap();
+        // Picking the image runs it.
+        browser
+            .find(Locator::Id("image-file"))
+            .await
+            .unwrap()
+            .send_keys(image_path.to_str().unwrap())
+            .await
+            .unwrap();
+        wait_until(
+            &browser,
+            "three decoded panels and the metrics table",
+            "const ok = (id) => { const i = document.getElementById(id); return i.complete && i.naturalWidth > 0; };
+             return ok('img-original') && ok('img-enhanced') && ok('img-depth')
+               && !document.getElementById('metrics').hidden;",
+            Duration::from_secs(60),
+        )
+        .await;
+        let sizes = js(
+            &browser,
+            "return ['img-original', 'img-enhanced', 'img-depth'].map((id) => {
+               const i = document.getElementById(id); return [i.naturalWidth, i.naturalHeight]; });",
+        )
+        .await;
+        assert_eq!(sizes, json!([[w, h], [w, h], [w, h]]), "decoded panel sizes");
+        let unit = js(&browser, "return document.getElementById('cb-unit').textContent").await;
+        assert!(
+            unit.as_str().unwrap().contains("relative inverse depth"),
+            "colour bar unit: {unit}"
+        );
+        let ticks = js(
+            &browser,
+            "return ['cb-min', 'cb-max'].map((id) => Number(document.getElementById(id).textContent));",
+        )
+        .await;
+        let (lo, hi) = (ticks[0].as_f64().unwrap(), ticks[1].as_f64().unwrap());
+        assert!(0.0 <= lo && lo < hi && hi <= 1.0, "colour bar range {ticks}");
+        let rows = js(
+            &browser,
+            "return [...document.querySelectorAll('#metrics tbody tr')].map((r) => r.cells[0].textContent);",
+        )
+        .await;
+        assert_eq!(rows, json!(["none", "ghe", "unsharp", "fusion"]));
+        let stages = js(
+            &browser,
+            "return document.querySelectorAll('#timings tbody tr').length;",
+        )
+        .await;
+        assert_eq!(stages, 7, "one row per Server-Timing stage");
+        screenshot(&browser, &dir, "2-upload.png").await;
+
+        // Live: eight frames, offered as fast as possible at one worker. Frame 0 is large so
+        // the worker is busy while the others arrive: some are dropped, the last answered.
+        browser.find(Locator::Id("tab-live")).await.unwrap().click().await.unwrap();
+        let frames = dir.join("frames");
+        std::fs::create_dir_all(&frames).unwrap();
+        let mut paths = Vec::new();
+        for i in 0..8u32 {
+            let img = if i == 0 { scene(2400, 1800) } else { scene(320, 240) };
+            let p = frames.join(format!("frame-{i:02}.png"));
+            std::fs::write(&p, png(&img)).unwrap();
+            paths.push(p.to_str().unwrap().to_owned());
+        }
+        browser
+            .find(Locator::Id("frames-file"))
+            .await
+            .unwrap()
+            .send_keys(&paths.join("\n"))
+            .await
+            .unwrap();
+        browser
+            .find(Locator::Css("#fps option[value='0']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        browser.find(Locator::Id("live-start")).await.unwrap().click().await.unwrap();
+        wait_until(
+            &browser,
+            "the live run to finish",
+            "return document.getElementById('live-state').textContent === 'done';",
+            Duration::from_secs(120),
+        )
+        .await;
+        let counts = js(
+            &browser,
+            "return ['live-sent', 'live-answered', 'live-dropped', 'live-failed']
+               .map((id) => Number(document.getElementById(id).textContent));",
+        )
+        .await;
+        let n = |i: usize| counts[i].as_u64().unwrap();
+        let (sent, answered, dropped, failed) = (n(0), n(1), n(2), n(3));
+        assert_eq!(sent, 8, "{counts}");
+        assert_eq!(failed, 0, "{counts}");
+        assert!(answered >= 2 && dropped >= 1, "answered and dropped: {counts}");
+        assert_eq!(answered + dropped, sent, "{counts}");
+        let last = js(&browser, "return document.getElementById('live-frame').textContent").await;
+        assert_eq!(last, "#7", "the last frame is answered");
+        let out = js(
+            &browser,
+            "const i = document.getElementById('live-out'); return [i.naturalWidth, i.naturalHeight];",
+        )
+        .await;
+        assert_eq!(out, json!([320, 240]));
+        screenshot(&browser, &dir, "3-live.png").await;
+
+        let log = console_log(&driver, &browser).await;
+        assert!(errors(&log).is_empty(), "console errors: {log:#?}");
+    })
+    .catch_unwind()
+    .await;
+    let _ = browser.close().await;
+    drop(driver);
+    let _ = std::fs::remove_dir_all(&profile);
+    println!("console screenshots in {}", dir.display());
+    if let Err(panic) = result {
+        std::panic::resume_unwind(panic);
+    }
+}
