@@ -269,8 +269,7 @@ async fn a_bad_frame_mid_stream_gets_a_problem_and_the_stream_goes_on() {
         ),
         (Message::Text("hello".into()), 415, "unsupported-media"),
     ];
-    let mut frame = 1;
-    for (msg, status, code) in checks {
+    for (frame, (msg, status, code)) in (1u64..).zip(checks) {
         ws.send(msg).await.unwrap();
         let r = reply(&mut ws).await;
         let m = &r.meta;
@@ -281,7 +280,6 @@ async fn a_bad_frame_mid_stream_gets_a_problem_and_the_stream_goes_on() {
         assert_eq!(m["type"], "about:blank", "{m}");
         assert!(m["title"].as_str().is_some_and(|t| !t.is_empty()), "{m}");
         assert!(m["detail"].as_str().is_some_and(|t| !t.is_empty()), "{m}");
-        frame += 1;
     }
     send(&mut ws, png(&scene(64, 48))).await;
     let r = reply(&mut ws).await;
