@@ -7,9 +7,10 @@
 //! once, before its body is read, and counted as
 //! `aquadepth_rejections_total{pool="http",reason="memory_budget"}`.
 //!
-//! A request's size is its `Content-Length`. A body without one (chunked uploads) reserves
-//! the whole body limit, since its size is unknown until it has been read: the budget is an
-//! upper bound on memory, never an estimate. One request larger than the whole budget is
+//! A request's size is its `Content-Length`. A chunked body (no length) reserves the whole
+//! body limit, since its size is unknown until it has been read: the budget is an upper bound
+//! on memory, never an estimate. Frames of a `/stream` connection are admitted one by one, each
+//! with its own size, while they wait or are in work (`http::stream`). One request larger than the whole budget is
 //! admitted when nothing else holds the budget (so a budget below the body limit never locks
 //! a large, valid upload out for ever); it is still bounded by the body limit.
 
@@ -83,13 +84,20 @@ impl Drop for BudgetPermit {
     }
 }
 
-/// The bytes a request will hold: its `Content-Length`, else the whole body limit.
+/// The bytes a request will hold: its `Content-Length`; the whole body limit for a chunked
+/// body (or an unreadable length); nothing for a request without a body (the `/stream`
+/// handshake, whose frames are admitted one by one instead).
 pub fn request_bytes(req: &Request, max_body: usize) -> usize {
-    req.headers()
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<usize>().ok())
-        .map_or(max_body, |n| n.min(max_body))
+    let headers = req.headers();
+    match headers.get(header::CONTENT_LENGTH) {
+        Some(v) => v
+            .to_str()
+            .ok()
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .map_or(max_body, |n| n.min(max_body)),
+        None if headers.contains_key(header::TRANSFER_ENCODING) => max_body,
+        None => 0,
+    }
 }
 
 /// Route middleware of the work endpoints: admit the request against the budget (503 +
@@ -155,7 +163,12 @@ mod tests {
         assert_eq!(request_bytes(&with("1234"), 1 << 20), 1234);
         assert_eq!(request_bytes(&with("99999999"), 1000), 1000);
         assert_eq!(request_bytes(&with("junk"), 1000), 1000);
-        let none = Request::builder().body(axum::body::Body::empty()).unwrap();
-        assert_eq!(request_bytes(&none, 777), 777);
+        let chunked = Request::builder()
+            .header(header::TRANSFER_ENCODING, "chunked")
+            .body(axum::body::Body::empty())
+            .unwrap();
+        assert_eq!(request_bytes(&chunked, 777), 777);
+        let bodiless = Request::builder().body(axum::body::Body::empty()).unwrap();
+        assert_eq!(request_bytes(&bodiless, 777), 0);
     }
 }

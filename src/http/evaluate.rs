@@ -22,7 +22,6 @@ use crate::error::Error;
 use crate::eval::{self, Align, EvalOptions, Evaluation};
 use crate::pipeline::{DepthOptions, OutputSize};
 
-
 /// Query of `POST /evaluate`.
 #[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]

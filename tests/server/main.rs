@@ -4,10 +4,12 @@
 
 mod deploy_manifests;
 mod http_api;
+mod http_console;
 mod http_errors;
 mod http_evaluate_files;
 mod http_load;
 mod http_ops;
 mod http_shutdown;
+mod http_stream;
 mod http_support;
 mod http_uploads;
