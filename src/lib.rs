@@ -4,9 +4,11 @@
 //! Dependencies point one way:
 //! `enhance`, `depth`, `eval` (pure mathematics over buffers, no I/O, no async) ←
 //! `codec` (bytes ↔ buffers, under limits) ← `engine` (ONNX Runtime, manifests, bounded pools) ←
-//! `pipeline` (the operations the CLI and the server share) ← `http`, `cli`.
+//! `pipeline` (the operations the CLI and the server share) ← `http` ← `client` (which
+//! shares the server's wire types), `cli`.
 
 pub mod cli;
+pub mod client;
 pub mod codec;
 pub mod config;
 pub mod cpu_time;

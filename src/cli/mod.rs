@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 pub mod bench_depth;
 pub mod bench_enhance;
+pub mod client;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
@@ -39,6 +40,8 @@ pub enum Command {
     Bench(BenchCommand),
     /// Print the OpenAPI document.
     Openapi(openapi::OpenapiArgs),
+    /// Send files or folders to a running server (retries, resume, progress; JSON summary).
+    Client(client::ClientArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -61,6 +64,8 @@ pub fn main() -> ExitCode {
         Command::Bench(BenchCommand::Enhance(args)) => bench_enhance::run(args),
         Command::Bench(BenchCommand::Depth(args)) => bench_depth::run(args),
         Command::Openapi(args) => openapi::run(args),
+        // Its own exit codes: 1 when some input failed, 2 for usage errors.
+        Command::Client(args) => return client::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

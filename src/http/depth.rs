@@ -6,9 +6,10 @@
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::enhance::{MethodName, server_timing};
+use super::headers::{DepthHeaders, SERVER_TIMING};
 use super::input::{ImageUpload, negotiate};
 use super::problem::ApiError;
 use super::state::AppState;
@@ -46,7 +47,7 @@ pub enum SizeName {
 }
 
 /// Query of `POST /depth`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct DepthQuery {
@@ -128,10 +129,6 @@ pub fn depth_format(q: Option<&str>, headers: &HeaderMap) -> Result<DepthFormat,
     }
 }
 
-fn num(v: f32) -> HeaderValue {
-    HeaderValue::from_str(&v.to_string()).unwrap_or_else(|_| HeaderValue::from_static("NaN"))
-}
-
 /// `POST /depth`
 #[utoipa::path(
     post,
@@ -192,22 +189,8 @@ pub async fn depth(
         header::CONTENT_TYPE,
         HeaderValue::from_static(out.content_type),
     );
-    h.insert(
-        "x-model",
-        HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")),
-    );
-    h.insert(
-        "x-depth-convention",
-        HeaderValue::from_static(info.convention.name()),
-    );
-    h.insert("x-depth-min", num(info.min));
-    h.insert("x-depth-max", num(info.max));
-    if out.format == DepthFormat::Png16 {
-        h.insert("x-depth-scale", num(info.range_max));
-    }
-    h.insert("x-depth-width", HeaderValue::from(info.width));
-    h.insert("x-depth-height", HeaderValue::from(info.height));
-    h.insert("server-timing", server_timing(&out.timings));
+    DepthHeaders::of(info, out.format).write(h);
+    h.insert(SERVER_TIMING, server_timing(&out.timings));
     h.insert(header::VARY, HeaderValue::from_static("accept"));
     Ok(res)
 }

@@ -4,7 +4,7 @@
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::input::{ImageUpload, negotiate};
 use super::problem::ApiError;
@@ -35,7 +35,7 @@ pub enum ImageFormatName {
 }
 
 /// Query of `POST /enhance`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EnhanceQuery {
@@ -149,9 +149,9 @@ pub async fn enhance(
         header::CONTENT_TYPE,
         HeaderValue::from_static(out.content_type),
     );
-    h.insert("server-timing", server_timing(&out.timings));
+    h.insert(super::headers::SERVER_TIMING, server_timing(&out.timings));
     h.insert(
-        "x-enhance-method",
+        super::headers::X_ENHANCE_METHOD,
         HeaderValue::from_static(params.method.name()),
     );
     h.insert(header::VARY, HeaderValue::from_static("accept"));

@@ -47,7 +47,7 @@ pub enum ConventionName {
 pub const DEFAULT_PNG16_SCALE: f64 = 1.0 / 65535.0;
 
 /// Query of `POST /evaluate`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EvaluateQuery {

@@ -2,6 +2,8 @@
 //! manifests (Docker, Kubernetes) checked against the router. One test binary for the suite
 //! to link once; nextest runs every test in its own process.
 
+mod client_batch;
+mod client_stream;
 mod deploy_manifests;
 mod http_api;
 mod http_errors;
