@@ -56,10 +56,10 @@ impl ClientConfig {
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum ClientError {
     /// The server answered with an error status; `problem` is its problem+json body.
-    #[error("{}{}", status_text(*.status, .problem.as_ref(), .body), gave_up(*.retries, .note))]
+    #[error("{}{}", status_text(*.status, .problem.as_deref(), .body), gave_up(*.retries, .note))]
     Status {
         status: u16,
-        problem: Option<Problem>,
+        problem: Option<Box<Problem>>,
         /// The start of a body that was not a problem document.
         body: String,
         /// Retries made before giving up.
@@ -215,7 +215,8 @@ pub(crate) fn status_error(status: u16, headers: &HeaderMap, body: &[u8]) -> Cli
         .is_some_and(|t| t.starts_with(PROBLEM_JSON));
     let problem = is_problem
         .then(|| serde_json::from_slice::<Problem>(body).ok())
-        .flatten();
+        .flatten()
+        .map(Box::new);
     let body = if problem.is_some() {
         String::new()
     } else {

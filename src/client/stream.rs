@@ -118,7 +118,7 @@ fn problem_of(v: &serde_json::Value) -> Problem {
 fn frame_error(p: Problem) -> ClientError {
     ClientError::Status {
         status: p.status,
-        problem: Some(p),
+        problem: Some(Box::new(p)),
         body: String::new(),
         retries: 0,
         note: None,

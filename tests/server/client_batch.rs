@@ -472,3 +472,54 @@ async fn usage_errors_exit_2_before_anything_is_sent() {
         2
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evaluate_pairs_inputs_with_ground_truth_by_stem() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = Server::start(&[]).await;
+    std::fs::create_dir_all(d.join("rgb")).unwrap();
+    std::fs::create_dir_all(d.join("gt")).unwrap();
+    for stem in ["0001", "0002", "0003"] {
+        std::fs::write(d.join(format!("rgb/{stem}.png")), png(&scene(48, 36))).unwrap();
+    }
+    for stem in ["0001", "0002"] {
+        std::fs::write(
+            d.join(format!("gt/{stem}_depth.png")),
+            crate::http_support::gt_png16_mm(48, 36),
+        )
+        .unwrap();
+    }
+    let run = client(&[
+        "evaluate",
+        "--server",
+        &s.base,
+        "--gt",
+        d.join("gt").to_str().unwrap(),
+        "--gt-scale",
+        "0.001",
+        "-o",
+        d.join("out").to_str().unwrap(),
+        d.join("rgb").to_str().unwrap(),
+    ])
+    .await;
+    assert_eq!(run.code, 1, "one input has no ground truth: {}", run.stderr);
+    assert_eq!(run.summary["done"], 2, "{}", run.summary);
+    let failed = run.summary["failed"].as_array().unwrap();
+    assert_eq!(failed.len(), 1);
+    assert!(failed[0]["input"].as_str().unwrap().ends_with("0003.png"));
+    assert!(
+        failed[0]["error"]
+            .as_str()
+            .unwrap()
+            .contains("no ground truth")
+    );
+    for stem in ["0001", "0002"] {
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join(format!("out/{stem}.json"))).unwrap())
+                .unwrap();
+        assert_eq!(v["model"], "prior", "{v}");
+        assert_eq!(v["valid_pixels"], 48 * 36, "{v}");
+        assert!(v["abs_rel"].as_f64().is_some_and(|x| x.is_finite()), "{v}");
+    }
+}

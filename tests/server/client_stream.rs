@@ -90,6 +90,9 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
     }
 }
 
+/// The frame waiting (number, bytes) and how many were dropped since the last reply.
+type Waiting = (Option<(u64, Vec<u8>)>, u64);
+
 /// A `/stream` stand-in: one frame in work (taking `work`), one waiting; a newer frame
 /// replaces the waiting one. A frame starting with `BAD` gets a problem. Requires the bearer
 /// token `k` and records the request's query.
@@ -124,8 +127,7 @@ async fn stream_server(work: Duration) -> (String, Arc<Mutex<Vec<String>>>) {
                     return;
                 };
                 let (mut tx, mut rx) = ws.split();
-                let slot: Arc<Mutex<(Option<(u64, Vec<u8>)>, u64)>> =
-                    Arc::new(Mutex::new((None, 0)));
+                let slot: Arc<Mutex<Waiting>> = Arc::new(Mutex::new((None, 0)));
                 let notify = Arc::new(tokio::sync::Notify::new());
                 let (s2, n2) = (slot.clone(), notify.clone());
                 let worker = tokio::spawn(async move {
