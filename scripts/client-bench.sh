@@ -31,12 +31,13 @@ mkdir -p "$tmp/in"
 ext="${img##*.}"
 for i in $(seq -w 1 "$frames"); do cp "$img" "$tmp/in/f$i.$ext"; done
 
+# Sets $url and $server_pid (not in a command substitution: that would wait for the server).
 start_server() {
-  "$bin" serve --addr 127.0.0.1:0 "$@" 2>"$tmp/server.log" &
+  "$bin" serve --addr 127.0.0.1:0 "$@" >/dev/null 2>"$tmp/server.log" &
   server_pid=$!
-  for _ in $(seq 1 200); do
+  for _ in $(seq 1 600); do
     addr="$(grep -o 'listening on [0-9.:]*' "$tmp/server.log" | head -1 | cut -d' ' -f3 || true)"
-    if [ -n "$addr" ] && curl -sf "http://$addr/readyz" >/dev/null; then echo "http://$addr"; return; fi
+    if [ -n "$addr" ] && curl -sf "http://$addr/readyz" >/dev/null; then url="http://$addr"; return; fi
     sleep 0.1
   done
   echo "server did not start" >&2; cat "$tmp/server.log" >&2; exit 1
@@ -44,7 +45,7 @@ start_server() {
 stop_server() { kill "$server_pid"; wait "$server_pid" 2>/dev/null || true; server_pid=""; }
 
 for m in $methods; do
-  url="$(start_server --workers "$workers")"
+  start_server --workers "$workers"
   for r in $(seq 1 "$repeats"); do
     bench="$("$bin" bench enhance "$img" --method "$m" --frames "$frames")"
     rm -rf "$tmp/out"
@@ -61,7 +62,7 @@ PY
   stop_server
 done
 
-url="$(start_server --workers 1 --queue-capacity 1)"
+start_server --workers 1 --queue-capacity 1
 rm -rf "$tmp/out"
 over="$("$bin" client enhance --server "$url" --concurrency 4 -o "$tmp/out" "$tmp/in" 2>/dev/null)" || true
 python3 - "$frames" "$over" "$(ls "$tmp/out" | wc -l)" <<'PY'
