@@ -6,9 +6,10 @@
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::enhance::server_timing;
+use super::headers::{DepthHeaders, SERVER_TIMING};
 use super::input::{ImageUpload, negotiate};
 use super::problem::ApiError;
 use super::state::AppState;
@@ -17,7 +18,7 @@ use crate::enhance::{EnhanceParams, Method};
 use crate::pipeline::{DepthOptions, DepthResponse, OutputSize, Refine};
 
 /// Query of `POST /depth`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct DepthQuery {
@@ -101,35 +102,16 @@ pub fn depth_format(q: Option<&str>, headers: &HeaderMap) -> Result<DepthFormat,
     }
 }
 
-fn num(v: f32) -> HeaderValue {
-    HeaderValue::from_str(&v.to_string()).unwrap_or_else(|_| HeaderValue::from_static("NaN"))
-}
-
 /// The headers describing a depth map (`Content-Type`, `X-Model`, `X-Depth-*`,
 /// `Server-Timing`): what `/depth` answers with and what `/stream` sends in its frame messages.
 pub fn response_headers(out: &DepthResponse) -> HeaderMap {
-    let info = &out.info;
     let mut h = HeaderMap::new();
     h.insert(
         header::CONTENT_TYPE,
         HeaderValue::from_static(out.content_type),
     );
-    h.insert(
-        "x-model",
-        HeaderValue::from_str(&info.model).unwrap_or_else(|_| HeaderValue::from_static("unknown")),
-    );
-    h.insert(
-        "x-depth-convention",
-        HeaderValue::from_static(info.convention.name()),
-    );
-    h.insert("x-depth-min", num(info.min));
-    h.insert("x-depth-max", num(info.max));
-    if out.format == DepthFormat::Png16 {
-        h.insert("x-depth-scale", num(info.range_max));
-    }
-    h.insert("x-depth-width", HeaderValue::from(info.width));
-    h.insert("x-depth-height", HeaderValue::from(info.height));
-    h.insert("server-timing", server_timing(&out.timings));
+    DepthHeaders::of(&out.info, out.format).write(&mut h);
+    h.insert(SERVER_TIMING, server_timing(&out.timings));
     h
 }
 

@@ -4,7 +4,7 @@
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::input::{ImageUpload, negotiate};
 use super::problem::ApiError;
@@ -14,7 +14,7 @@ use crate::enhance::{EnhanceParams, Method};
 use crate::pipeline::Encoded;
 
 /// Query of `POST /enhance`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EnhanceQuery {
@@ -89,8 +89,11 @@ pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
         header::CONTENT_TYPE,
         HeaderValue::from_static(out.content_type),
     );
-    h.insert("server-timing", server_timing(&out.timings));
-    h.insert("x-enhance-method", HeaderValue::from_static(method.name()));
+    h.insert(super::headers::SERVER_TIMING, server_timing(&out.timings));
+    h.insert(
+        super::headers::X_ENHANCE_METHOD,
+        HeaderValue::from_static(method.name()),
+    );
     h
 }
 
@@ -102,7 +105,7 @@ pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
     summary = "Enhance an underwater image",
     description = "Restores colour and contrast with the paper's pipeline (compensate → white balance → GHE | unsharp → fusion), \
         stopping at `method`. The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
-        `application/octet-stream`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \
+        `application/octet-stream`, `application/x-www-form-urlencoded` as curl sends it, or no `Content-Type`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \
         `format`, else negotiated from `Accept` (`image/png` default, `image/jpeg`).",
     params(EnhanceQuery),
     request_body(

@@ -23,7 +23,7 @@ use crate::eval::{self, Align, EvalOptions, Evaluation};
 use crate::pipeline::{DepthOptions, OutputSize};
 
 /// Query of `POST /evaluate`.
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EvaluateQuery {

@@ -29,6 +29,7 @@ pub mod console;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
+pub mod headers;
 pub mod health;
 pub mod input;
 pub mod layers;

@@ -70,10 +70,10 @@ pub struct StreamQuery {
     /// depth: model name (see `/models`).
     pub model: Option<String>,
     /// depth: enhancement before the model (default `fusion`).
-    #[param(value_type = Option<super::enhance::MethodName>)]
+    #[param(value_type = Option<crate::enhance::Method>)]
     pub enhance: Option<String>,
     /// enhance: where the pipeline stops (default `fusion`).
-    #[param(value_type = Option<super::enhance::MethodName>)]
+    #[param(value_type = Option<crate::enhance::Method>)]
     pub method: Option<String>,
     /// Gaussian σ of the unsharp step (default 2.0).
     pub sigma: Option<f32>,
