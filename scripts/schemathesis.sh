@@ -52,8 +52,12 @@ for _ in $(seq 1 300); do
     sleep 0.1
 done
 
+# Cross-parameter rules that JSON Schema cannot state: scripts/schemathesis_hooks.py.
+# /stream is a WebSocket (an HTTP client cannot speak it); tests/server/http_stream.rs covers it.
 set +e
+SCHEMATHESIS_HOOKS=schemathesis_hooks PYTHONPATH="scripts${PYTHONPATH:+:$PYTHONPATH}" \
 "$VENV/bin/st" run "http://127.0.0.1:$port/openapi.json" \
+    --exclude-path /stream \
     --header "Authorization: Bearer $key" \
     --checks all \
     --max-examples "${ST_MAX_EXAMPLES:-40}" \
