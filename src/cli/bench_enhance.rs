@@ -19,7 +19,7 @@ pub struct BenchEnhanceArgs {
     /// Threads for one frame (1 = single-threaded `enhance`, more = `enhance_with_pool`).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion.
+    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
     #[arg(long, default_value = "fusion")]
     pub method: Method,
     /// Gaussian σ of the unsharp step.

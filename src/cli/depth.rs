@@ -22,7 +22,7 @@ pub struct ModelArgs {
     /// folder / manifest file.
     #[arg(long, default_value = PRIOR)]
     pub model: String,
-    /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion.
+    /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
     #[arg(long, default_value = "fusion")]
     pub enhance: Method,
     /// Refinement of the model's map: guided or none.

@@ -13,7 +13,7 @@ pub struct EnhanceArgs {
     /// Output file; its extension picks the format: .png, .jpg or .jpeg.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion.
+    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
     #[arg(long, default_value = "fusion")]
     pub method: Method,
     /// Gaussian σ of the unsharp step, in [0, 64].

@@ -10,6 +10,7 @@ pub mod bench_enhance;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
+pub mod evaluate_enhance;
 pub mod openapi;
 pub mod serve;
 
@@ -34,6 +35,8 @@ pub enum Command {
     Depth(depth::DepthArgs),
     /// Score depth maps against ground truth (one pair, or a whole dataset folder).
     Evaluate(evaluate::EvaluateArgs),
+    /// Score enhancement methods on a folder of images (PSNR/SSIM against references, UIQM, UCIQE).
+    EvaluateEnhance(evaluate_enhance::EvaluateEnhanceArgs),
     /// Measure per-frame cost in-process; prints one JSON line.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -58,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Enhance(args) => enhance::run(args),
         Command::Depth(args) => depth::run(args),
         Command::Evaluate(args) => evaluate::run(args),
+        Command::EvaluateEnhance(args) => evaluate_enhance::run(args),
         Command::Bench(BenchCommand::Enhance(args)) => bench_enhance::run(args),
         Command::Bench(BenchCommand::Depth(args)) => bench_depth::run(args),
         Command::Openapi(args) => openapi::run(args),

@@ -2,7 +2,8 @@
 //! buffers, one file per step.
 //!
 //! `none` → `compensate` → `whitebalance` → (`ghe` | `unsharp`) → `fusion`; each method name
-//! stops the pipeline at its step.
+//! stops the pipeline at its step. `ancuti` branches off after `whitebalance` into the full
+//! multi-scale fusion of Ancuti et al. 2018 ([`ancuti`]), beyond the paper's table.
 //!
 //! A run makes three passes over the frame: (A) joint (channel, green) histograms, from which
 //! steps 1 and 2 become exact lookup tables; (B) those tables applied, giving the 8-bit step-2
@@ -26,6 +27,7 @@
 use image::RgbImage;
 use rayon::prelude::*;
 
+pub mod ancuti;
 pub mod compensate;
 pub mod fusion;
 pub mod ghe;
@@ -53,16 +55,18 @@ pub enum Method {
     Ghe,
     Unsharp,
     Fusion,
+    Ancuti,
 }
 
 impl Method {
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 7] = [
         Method::None,
         Method::Compensate,
         Method::Whitebalance,
         Method::Ghe,
         Method::Unsharp,
         Method::Fusion,
+        Method::Ancuti,
     ];
 
     pub fn name(self) -> &'static str {
@@ -73,6 +77,7 @@ impl Method {
             Method::Ghe => "ghe",
             Method::Unsharp => "unsharp",
             Method::Fusion => "fusion",
+            Method::Ancuti => "ancuti",
         }
     }
 }
@@ -97,7 +102,8 @@ impl FromStr for Method {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnhanceParams {
     pub method: Method,
-    /// Gaussian σ of the unsharp step (default 2.0); must be finite and ≥ 0.
+    /// Gaussian σ of the unsharp step, and of `ancuti`'s sharpened input (default 2.0); must be
+    /// finite and ≥ 0.
     pub sigma: f32,
     /// Saturation fraction of the white balance (default 0.005); must lie in (0, 0.5).
     pub alpha: f32,
@@ -120,7 +126,7 @@ impl Default for EnhanceParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EnhanceError {
     #[error(
-        "unknown enhancement method '{0}' (expected one of none, compensate, whitebalance, ghe, unsharp, fusion)"
+        "unknown enhancement method '{0}' (expected one of none, compensate, whitebalance, ghe, unsharp, fusion, ancuti)"
     )]
     UnknownMethod(String),
     #[error("sigma must be a finite number in [0, 64], got {0}")]
@@ -244,6 +250,17 @@ fn run(img: &RgbImage, params: &EnhanceParams, exec: Exec<'_>) -> Result<RgbImag
     let pixels = w as u64 * h as u64;
     if pixels > compensate::MAX_PIXELS {
         return Err(EnhanceError::TooLarge(pixels));
+    }
+    if params.method == Method::Ancuti {
+        let wb = run(
+            img,
+            &EnhanceParams {
+                method: Method::Whitebalance,
+                ..*params
+            },
+            exec,
+        )?;
+        return Ok(ancuti::fuse(&wb, params.sigma));
     }
     let src = img.as_raw().as_slice();
     let row_len = 3 * w;

@@ -1,4 +1,5 @@
-//! Depth evaluation (SPEC §3): metrics, alignment, and the dataset runner behind Table I.
+//! Evaluation (SPEC §3): depth metrics, alignment, and the dataset runner behind Table I; the
+//! enhancement-quality scores (PSNR, SSIM, UIQM, UCIQE) are in [`quality`].
 //!
 //! Pure mathematics over buffers, no I/O: callers decode the files (`crate::codec`) and run
 //! the predictions (`crate::pipeline`); [`evaluate`] scores one pair, [`mean`] averages images,
@@ -8,6 +9,8 @@
 pub mod align;
 pub mod dataset;
 pub mod metrics;
+pub mod quality;
+pub mod quality_dataset;
 pub mod resize;
 pub mod table;
 

@@ -23,6 +23,7 @@ pub enum MethodName {
     Ghe,
     Unsharp,
     Fusion,
+    Ancuti,
 }
 
 /// Output formats of `/enhance`.
@@ -42,7 +43,7 @@ pub struct EnhanceQuery {
     /// Where the pipeline stops (default `fusion`).
     #[param(value_type = Option<MethodName>)]
     pub method: Option<String>,
-    /// Gaussian σ of the unsharp step (default 2.0; finite, ≥ 0).
+    /// Gaussian σ of the unsharp step and of `ancuti`'s sharpened input (default 2.0; finite, ≥ 0).
     #[param(minimum = 0.0, example = 2.0)]
     pub sigma: Option<f32>,
     /// Compensate the blue channel too (default true).
@@ -108,7 +109,7 @@ pub fn server_timing(t: &crate::pipeline::Timings) -> HeaderValue {
     tag = "inference",
     summary = "Enhance an underwater image",
     description = "Restores colour and contrast with the paper's pipeline (compensate → white balance → GHE | unsharp → fusion), \
-        stopping at `method`. The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
+        stopping at `method`; `ancuti` is the full multi-scale fusion of Ancuti et al. 2018 (see docs/enhancement.md). The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
         `application/octet-stream`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \
         `format`, else negotiated from `Accept` (`image/png` default, `image/jpeg`).",
     params(EnhanceQuery),

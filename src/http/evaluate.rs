@@ -51,6 +51,10 @@ pub const DEFAULT_PNG16_SCALE: f64 = 1.0 / 65535.0;
 #[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 pub struct EvaluateQuery {
+    /// What to score: `depth` (default: a depth map against `ground_truth`) or `enhance` (enhancement quality of
+    /// `image`: PSNR/SSIM against an optional `reference` part, UIQM and UCIQE; with `enhance` or `compare`, default `none`).
+    #[param(value_type = Option<super::evaluate_enhance::KindName>)]
+    pub kind: Option<String>,
     /// Alignment before scoring (default `auto`: `none` for metric predictions, least-squares scale and shift in
     /// inverse-depth space for inverse-relative ones).
     #[param(value_type = Option<AlignName>)]
@@ -109,6 +113,7 @@ pub struct Comparison {
 pub enum EvaluateResponse {
     One(EvaluationResult),
     Compare(Comparison),
+    Enhance(super::evaluate_enhance::EnhanceQuality),
 }
 
 fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, f64, f64), ApiError> {
@@ -143,7 +148,7 @@ fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, f64, f64), ApiError> {
     ))
 }
 
-fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
+pub(super) fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
     let mut out = Vec::new();
     for name in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let m = name.parse::<Method>().map_err(Error::from)?;
@@ -215,14 +220,18 @@ fn decode_all(
         and either `prediction` (a depth file, convention `pred_convention`) or `image` (the service predicts it with `model` \
         after `enhance`, or once per method of `compare`); optional `mask` (8-bit, non-zero = valid; must have the ground truth's \
         size, else 422). A prediction of another size is resized bilinearly to the ground truth (reported in `resized`). \
-        Ground truth with no valid pixel, or a degenerate alignment fit, is a 422.",
+        Ground truth with no valid pixel, or a degenerate alignment fit, is a 422. \
+        With `kind=enhance` it scores enhancement instead: parts `image` and optional `reference` (same size, else 422); \
+        each method of `compare` (or `enhance`; default `none`, the upload as it is) is applied and scored with PSNR and SSIM \
+        against the reference (when sent), UIQM and UCIQE; the answer is an `EnhanceQuality` object.",
     params(EvaluateQuery),
     request_body(
         description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`",
         content((super::openapi::EvaluateForm = "multipart/form-data"))
     ),
     responses(
-        (status = 200, description = "Metrics (one object), or with `compare` `{model, results: [one object per method]}`",
+        (status = 200, description = "Metrics (one object), or with `compare` `{model, results: [one object per method]}`; \
+            with `kind=enhance` an `EnhanceQuality` object `{kind, width, height, reference, results: {method: {psnr, ssim, uiqm, uciqe}}}`",
             content(
                 (EvaluationResult = "application/json", example = json!({
                     "abs_rel": 0.12, "sq_rel": 0.05, "rmse": 0.4, "rmse_log": 0.15, "log10": 0.05, "silog": 14.2,
@@ -239,6 +248,17 @@ pub async fn evaluate(
     Query(q): Query<EvaluateQuery>,
     req: Request,
 ) -> Result<Json<EvaluateResponse>, ApiError> {
+    match q.kind.as_deref() {
+        None | Some("depth") => {}
+        Some("enhance") => {
+            return super::evaluate_enhance::evaluate_enhance(state, q, req).await;
+        }
+        Some(other) => {
+            return Err(ApiError::bad_parameter(format!(
+                "unknown kind '{other}' (expected depth or enhance)"
+            )));
+        }
+    }
     let (opts, gt_scale, pred_scale) = options_of(&q)?;
     require_multipart(req.headers())?;
     let parts = multipart_parts(req, &["ground_truth", "prediction", "image", "mask"]).await?;

@@ -27,6 +27,7 @@ pub mod auth;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
+pub mod evaluate_enhance;
 pub mod health;
 pub mod input;
 pub mod layers;

@@ -33,15 +33,18 @@ pub struct ImageForm {
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
 pub struct EvaluateForm {
-    /// Ground truth: 16-bit PNG (× `gt_scale`), 8-bit PNG (/255), float32 TIFF, OpenEXR or .npy.
+    /// Ground truth (`kind=depth`, required there): 16-bit PNG (× `gt_scale`), 8-bit PNG (/255), float32 TIFF, OpenEXR or .npy.
     #[schema(value_type = String, format = Binary)]
     ground_truth: Vec<u8>,
     /// A depth file to score (same formats); give this or `image`.
     #[schema(value_type = Option<String>, format = Binary)]
     prediction: Option<Vec<u8>>,
-    /// A camera image; the service predicts its depth. Give this or `prediction`.
+    /// A camera image; the service predicts its depth. Give this or `prediction`. With `kind=enhance`: the image to enhance and score.
     #[schema(value_type = Option<String>, format = Binary)]
     image: Option<Vec<u8>>,
+    /// `kind=enhance` only: the reference image (same size as `image`) for PSNR and SSIM.
+    #[schema(value_type = Option<String>, format = Binary)]
+    reference: Option<Vec<u8>>,
     /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
     #[schema(value_type = Option<String>, format = Binary)]
     mask: Option<Vec<u8>>,
@@ -79,6 +82,8 @@ pub const SECURITY_SCHEME: &str = "bearer";
         super::depth::SizeName,
         super::evaluate::AlignName,
         super::evaluate::ConventionName,
+        super::evaluate_enhance::KindName,
+        super::evaluate_enhance::EnhanceQuality,
     )),
     modifiers(&CommonResponses),
     tags(

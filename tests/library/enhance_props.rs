@@ -22,14 +22,18 @@ fn gray_image() -> impl Strategy<Value = RgbImage> {
 }
 
 fn any_params() -> impl Strategy<Value = EnhanceParams> {
-    (0usize..6, 0.0f32..6.0, 0.0001f32..0.4999, any::<bool>()).prop_map(|(m, sigma, alpha, b)| {
-        EnhanceParams {
+    (
+        0usize..Method::ALL.len(),
+        0.0f32..6.0,
+        0.0001f32..0.4999,
+        any::<bool>(),
+    )
+        .prop_map(|(m, sigma, alpha, b)| EnhanceParams {
             method: Method::ALL[m],
             sigma,
             alpha,
             compensate_blue: b,
-        }
-    })
+        })
 }
 
 proptest! {
@@ -69,7 +73,7 @@ proptest! {
 
     #[test]
     fn gray_stays_gray(img in gray_image(), sigma in 0.0f32..4.0) {
-        for m in [Method::Compensate, Method::Whitebalance, Method::Ghe, Method::Unsharp, Method::Fusion] {
+        for m in [Method::Compensate, Method::Whitebalance, Method::Ghe, Method::Unsharp, Method::Fusion, Method::Ancuti] {
             let p = EnhanceParams { method: m, sigma, ..Default::default() };
             let out = enhance(&img, &p).unwrap();
             for px in out.pixels() {

@@ -19,6 +19,7 @@ mod engine_runtime;
 mod engine_support;
 mod enhance_cli;
 mod enhance_props;
+mod enhance_quality;
 mod enhance_scene;
 mod enhance_steps;
 mod eval_cli;

@@ -1,0 +1,151 @@
+//! `aquadepth evaluate-enhance --images DIR [--references DIR]`: score every enhancement method
+//! on a folder of images (PSNR and SSIM against same-stem references when given, UIQM and
+//! UCIQE always) and print one row per method, Markdown or JSON.
+//!
+//! The mathematics is `crate::eval::quality`; this file lists folders, decodes and prints.
+
+use super::evaluate::TableFormat;
+use crate::codec::{DecodeLimits, decode_rgb8};
+use crate::enhance::{EnhanceParams, Method, enhance};
+use crate::eval::quality_dataset::{self, DEFAULT_METHODS, QualityPair};
+use anyhow::{Context, bail};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Example: aquadepth evaluate-enhance --images lsui/input --references lsui/GT --format markdown"
+)]
+pub struct EvaluateEnhanceArgs {
+    /// Folder of camera images (PNG, JPEG, TIFF, WebP).
+    #[arg(long)]
+    pub images: PathBuf,
+
+    /// Folder of reference images paired by file stem (any supported extension); adds the
+    /// `psnr` and `ssim` columns.
+    #[arg(long)]
+    pub references: Option<PathBuf>,
+
+    /// Methods to compare, comma-separated (default: none,whitebalance,ghe,unsharp,fusion,ancuti).
+    #[arg(long, value_delimiter = ',', value_parser = parse_method)]
+    pub compare: Vec<Method>,
+
+    /// Output format.
+    #[arg(long, value_enum, default_value = "markdown")]
+    pub format: TableFormat,
+
+    /// Worker threads (default: the number of cores).
+    #[arg(long)]
+    pub workers: Option<usize>,
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.trim()
+        .parse()
+        .map_err(|e: crate::enhance::EnhanceError| e.to_string())
+}
+
+/// Names of the regular files in `dir` (symbolic links followed).
+fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let entry = entry?;
+        if std::fs::metadata(entry.path()).is_ok_and(|m| m.is_file())
+            && let Some(n) = entry.file_name().to_str()
+        {
+            names.push(n.to_string());
+        }
+    }
+    Ok(names)
+}
+
+pub fn run(args: EvaluateEnhanceArgs) -> anyhow::Result<()> {
+    let methods: Vec<Method> = if args.compare.is_empty() {
+        DEFAULT_METHODS.to_vec()
+    } else {
+        args.compare.clone()
+    };
+    for (i, m) in methods.iter().enumerate() {
+        if methods[..i].contains(m) {
+            bail!("method '{m}' appears twice in --compare");
+        }
+    }
+    let images = list(&args.images)?;
+    let references = args.references.as_deref().map(list).transpose()?;
+    let (pairs, unmatched) = quality_dataset::pair(&images, references.as_deref());
+    if pairs.is_empty() {
+        match &args.references {
+            Some(r) => bail!(
+                "no image in {} has a reference of the same stem in {}",
+                args.images.display(),
+                r.display()
+            ),
+            None => bail!(
+                "no image (png, jpg, jpeg, tif, tiff, webp) in {}",
+                args.images.display()
+            ),
+        }
+    }
+
+    let limits = DecodeLimits::default();
+    let read = |dir: &Path, name: &str| -> Result<image::RgbImage, String> {
+        let bytes =
+            std::fs::read(dir.join(name)).map_err(|e| format!("cannot read {name}: {e}"))?;
+        decode_rgb8(&bytes, &limits).map_err(|e| format!("{name}: {e}"))
+    };
+    let load = |p: &QualityPair| {
+        let img = read(&args.images, &p.image)?;
+        let reference = match (&p.reference, &args.references) {
+            (Some(name), Some(dir)) => Some(read(dir, name)?),
+            _ => None,
+        };
+        Ok((img, reference))
+    };
+    let run_method = |img: &image::RgbImage, method: Method| {
+        let params = EnhanceParams {
+            method,
+            ..EnhanceParams::default()
+        };
+        enhance(img, &params).map_err(|e| e.to_string())
+    };
+
+    let workers = args
+        .workers
+        .unwrap_or_else(crate::config::available_cores)
+        .max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .build()?;
+    let bar = if std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new(pairs.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} images {elapsed} (eta {eta})",
+            )
+            .expect("valid template"),
+        );
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut report =
+        pool.install(|| quality_dataset::run(&pairs, &methods, load, run_method, || bar.inc(1)));
+    bar.finish_and_clear();
+    let mut skipped = unmatched;
+    skipped.append(&mut report.skipped);
+    report.skipped = skipped;
+    // The columns follow the request, even if every pair with a reference was skipped.
+    report.with_reference = args.references.is_some();
+
+    match args.format {
+        TableFormat::Markdown => print!("{}", quality_dataset::markdown(&report)),
+        TableFormat::Json => println!("{}", quality_dataset::json(&report)),
+    }
+    if report.pairs == 0 {
+        bail!(
+            "none of the {} images could be scored (see skipped)",
+            pairs.len()
+        );
+    }
+    Ok(())
+}
