@@ -112,21 +112,29 @@ fn blur(src: &Plane, half: &[f32]) -> Plane {
 /// Half of the 5-tap binomial kernel `[1, 4, 6, 4, 1]/16`, centre first.
 const BINOMIAL: [f32; 3] = [6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
 
+/// `row` with `r` reflect-101 samples added at each end, into `pad` (reused per row), so the
+/// inner loops index without border tests.
+fn pad_row(row: &[f32], r: usize, pad: &mut Vec<f32>) {
+    let n = row.len();
+    pad.clear();
+    pad.extend((0..r).map(|i| row[reflect101(i as isize - r as isize, n)]));
+    pad.extend_from_slice(row);
+    pad.extend((0..r).map(|i| row[reflect101((n + i) as isize, n)]));
+}
+
 /// Blur with the binomial kernel and keep the even samples: `⌈w/2⌉ × ⌈h/2⌉`.
 fn pyr_down(src: &Plane) -> Plane {
     let (w, h) = (src.w, src.h);
     let (w2, h2) = (w.div_ceil(2), h.div_ceil(2));
     // Horizontal pass at even columns only.
     let mut tmp = Plane::new(w2, h);
+    let mut pad = Vec::with_capacity(w + 4);
     for y in 0..h {
-        let row = src.row(y);
+        pad_row(src.row(y), 2, &mut pad);
         let o = &mut tmp.v[y * w2..(y + 1) * w2];
         for (x2, o) in o.iter_mut().enumerate() {
-            let x = 2 * x2 as isize;
-            let at = |d: isize| row[reflect101(x + d, w)];
-            *o = BINOMIAL[0] * at(0)
-                + BINOMIAL[1] * (at(-1) + at(1))
-                + BINOMIAL[2] * (at(-2) + at(2));
+            let p = &pad[2 * x2..2 * x2 + 5];
+            *o = BINOMIAL[0] * p[2] + BINOMIAL[1] * (p[1] + p[3]) + BINOMIAL[2] * (p[0] + p[4]);
         }
     }
     // Vertical pass at even rows only.
@@ -150,17 +158,17 @@ fn pyr_down(src: &Plane) -> Plane {
 fn pyr_up(src: &Plane, w: usize, h: usize) -> Plane {
     let (sw, sh) = (src.w, src.h);
     let mut tmp = Plane::new(w, sh);
+    let mut pad = Vec::with_capacity(sw + 2);
     for y in 0..sh {
-        let row = src.row(y);
+        pad_row(src.row(y), 1, &mut pad);
         let o = &mut tmp.v[y * w..(y + 1) * w];
-        for (x, o) in o.iter_mut().enumerate() {
-            let i = (x / 2) as isize;
-            let at = |d: isize| row[reflect101(i + d, sw)];
-            *o = if x % 2 == 0 {
-                (at(-1) + 6.0 * at(0) + at(1)) * 0.125
-            } else {
-                (at(0) + at(1)) * 0.5
-            };
+        // Output pair (2i, 2i + 1) from coarse samples i − 1, i, i + 1 (pad[i..i + 3]).
+        for (i, pair) in o.chunks_mut(2).enumerate() {
+            let p = &pad[i..i + 3];
+            pair[0] = (p[0] + 6.0 * p[1] + p[2]) * 0.125;
+            if let Some(odd) = pair.get_mut(1) {
+                *odd = (p[1] + p[2]) * 0.5;
+            }
         }
     }
     let mut out = Plane::new(w, h);
@@ -299,15 +307,15 @@ fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
         out.v[i] += (d0 * d0 + d1 * d1 + d2 * d2).sqrt();
     }
     // Laplacian contrast of the luma, reflect-101 borders.
+    let mut pad = Vec::with_capacity(w + 2);
     for y in 0..h {
         let up = luma.row(reflect101(y as isize - 1, h));
-        let mid = luma.row(y);
         let down = luma.row(reflect101(y as isize + 1, h));
+        pad_row(luma.row(y), 1, &mut pad);
         let o = &mut out.v[y * w..(y + 1) * w];
-        for x in 0..w {
-            let l = mid[reflect101(x as isize - 1, w)];
-            let r = mid[reflect101(x as isize + 1, w)];
-            o[x] += (up[x] + down[x] + l + r - 4.0 * mid[x]).abs();
+        for (x, o) in o.iter_mut().enumerate() {
+            let p = &pad[x..x + 3];
+            *o += (up[x] + down[x] + p[0] + p[2] - 4.0 * p[1]).abs();
         }
     }
     out

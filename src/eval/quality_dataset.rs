@@ -187,11 +187,14 @@ fn cell(v: f64) -> String {
     }
 }
 
+/// How a table column reads its score.
+type Column = fn(&QualityScores) -> f64;
+
 /// The table in Markdown: one row per method, columns `psnr`, `ssim` (with references),
 /// `uiqm`, `uciqe`; the best of each column in bold (higher is better for all four) when
 /// there are several rows; then the number of pairs and one line per skipped file.
 pub fn markdown(report: &QualityReport) -> String {
-    let mut cols: Vec<(&str, fn(&QualityScores) -> f64)> = Vec::new();
+    let mut cols: Vec<(&str, Column)> = Vec::new();
     if report.with_reference {
         cols.push(("psnr", |q| q.psnr.unwrap_or(f64::NAN)));
         cols.push(("ssim", |q| q.ssim.unwrap_or(f64::NAN)));
