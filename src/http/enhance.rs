@@ -21,7 +21,7 @@ pub struct EnhanceQuery {
     /// Where the pipeline stops (default `fusion`).
     #[param(value_type = Option<Method>)]
     pub method: Option<String>,
-    /// Gaussian σ of the unsharp step (default 2.0; finite, 0 ≤ σ ≤ 64).
+    /// Gaussian σ of the unsharp step and of `ancuti`'s sharpened input (default 2.0; finite, 0 ≤ σ ≤ 64).
     #[param(minimum = 0.0, maximum = 64.0, example = 2.0)]
     pub sigma: Option<f32>,
     /// Compensate the blue channel too (default true).
@@ -104,7 +104,7 @@ pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
     tag = "inference",
     summary = "Enhance an underwater image",
     description = "Restores colour and contrast with the paper's pipeline (compensate → white balance → GHE | unsharp → fusion), \
-        stopping at `method`. The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
+        stopping at `method`; `ancuti` is the full multi-scale fusion of Ancuti et al. 2018 (see docs/enhancement.md). The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
         `application/octet-stream`, `application/x-www-form-urlencoded` as curl sends it, or no `Content-Type`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \
         `format`, else negotiated from `Accept` (`image/png` default, `image/jpeg`).",
     params(EnhanceQuery),

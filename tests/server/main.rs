@@ -11,6 +11,7 @@ mod http_errors;
 mod http_evaluate_files;
 mod http_load;
 mod http_ops;
+mod http_quality;
 mod http_shutdown;
 mod http_stream;
 mod http_support;
