@@ -782,3 +782,175 @@ fn describe(
         refine: opts.refine,
     })
 }
+
+/// Metric depth (SPEC §7): points, their frame and the method.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointsInput {
+    /// As parsed; unusable ones are dropped and counted here.
+    pub points: Vec<crate::depth::points::Point>,
+    /// The frame of the coordinates (`None`: the uploaded image's pixels).
+    pub frame: Option<crate::depth::points::Frame>,
+    pub method: crate::depth::metric::PointsMethod,
+}
+
+/// What happened to the points of a metric request.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PointsReport {
+    pub method: crate::depth::metric::PointsMethod,
+    /// Points the map rests on (`X-Points-Used`).
+    pub used: usize,
+    /// Usable points the method rejected as outliers (`X-Points-Rejected`).
+    pub rejected: usize,
+    /// Points dropped before the method: non-finite, non-positive, out of frame.
+    pub dropped: crate::depth::points::Dropped,
+    /// `robust`: the weight it gave the relative map's shape.
+    pub prior_weight: f64,
+    /// Time spent making the metric map from the relative one (guide included).
+    #[serde(skip)]
+    pub elapsed: Duration,
+}
+
+/// The png16 scale of metric maps: 65.535 m ↦ 65535, i.e. exactly 0.001 m (one millimetre)
+/// per count, clamped to 0..65.535 m. Fixed, so files from different frames compare.
+pub const METRIC_PNG16_RANGE: f32 = 65.535;
+
+/// Turn a relative prediction of `img` into a metric one from `points`: pure CPU work (the
+/// server runs it on the pool; the dataset runner calls it on its own threads).
+pub fn metric_from_relative(
+    img: &RgbImage,
+    p: Prediction,
+    points: &PointsInput,
+) -> Result<(Prediction, PointsReport)> {
+    use crate::depth::{metric, points as pts};
+    let t = Instant::now();
+    let Prediction {
+        map,
+        mut info,
+        mut timings,
+    } = p;
+    if info.convention != Convention::InverseRelative {
+        return Err(Error::bad_parameter(format!(
+            "model '{}' already gives {} depth; points apply to relative maps",
+            info.model,
+            info.convention.name()
+        )));
+    }
+    // Coordinates are in the uploaded image's pixels unless a frame is declared.
+    let frame = points.frame.unwrap_or(pts::Frame {
+        width: img.width(),
+        height: img.height(),
+    });
+    let (usable, dropped) = pts::to_map(&points.points, Some(frame), map.width, map.height);
+    if usable.len() < points.method.min_points() {
+        return Err(Error::new(
+            ErrorKind::Unprocessable,
+            format!(
+                "points_method {} needs at least {} usable points, got {} of {} \
+                 ({} non-finite, {} with depth ≤ 0, {} outside the {} frame)",
+                points.method,
+                points.method.min_points(),
+                usable.len(),
+                points.points.len(),
+                dropped.non_finite,
+                dropped.non_positive,
+                dropped.out_of_frame,
+                frame,
+            ),
+        ));
+    }
+    let guide = crate::depth::rmi::luma_map(img);
+    let guide = if (guide.width, guide.height) == (map.width, map.height) {
+        guide
+    } else {
+        resize_map(&guide, map.width, map.height)?
+    };
+    let out = metric::metric_depth(&map, &guide, &usable, points.method)?;
+    let (min, max) = out
+        .map
+        .finite_range()
+        .ok_or_else(|| Error::internal("the metric map has no finite value"))?;
+    info.convention = Convention::Metric;
+    info.range_max = METRIC_PNG16_RANGE;
+    info.min = min;
+    info.max = max;
+    let elapsed = t.elapsed();
+    timings.postprocess += elapsed;
+    Ok((
+        Prediction {
+            map: out.map,
+            info,
+            timings,
+        },
+        PointsReport {
+            method: points.method,
+            used: out.used,
+            rejected: out.rejected,
+            dropped,
+            prior_weight: out.prior_weight,
+            elapsed,
+        },
+    ))
+}
+
+impl Services {
+    /// Predict the relative map of a decoded image, then make it metric from `points`.
+    pub async fn predict_metric_image(
+        &self,
+        img: Arc<RgbImage>,
+        opts: &DepthOptions,
+        points: &PointsInput,
+    ) -> Result<(Prediction, PointsReport)> {
+        let p = self.predict_image(img.clone(), opts).await?;
+        let points = points.clone();
+        let ((p, report), queue) = self
+            .on_cpu(move || metric_from_relative(&img, p, &points))
+            .await?;
+        let mut p = p;
+        p.timings.queue += queue;
+        Ok((p, report))
+    }
+
+    /// `POST /depth` with points: decode → predict → metric → encode (metres; png16 at
+    /// [`METRIC_PNG16_RANGE`]).
+    pub async fn depth_metric(
+        &self,
+        bytes: Bytes,
+        opts: &DepthOptions,
+        points: &PointsInput,
+        format: DepthFormat,
+    ) -> Result<(DepthResponse, PointsReport)> {
+        opts.validate()?;
+        self.resolve_model(opts)?;
+        let (img, decoded) = self.decode(bytes).await?;
+        let (p, report) = self
+            .predict_metric_image(Arc::new(img), opts, points)
+            .await?;
+        let Prediction {
+            map,
+            info,
+            mut timings,
+        } = p;
+        timings.decode = decoded.decode;
+        timings.queue += decoded.queue;
+        let range_max = info.range_max;
+        let ((bytes, encode), queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let bytes = codec::encode_depth(&map, format, range_max)?;
+                Ok((bytes, t.elapsed()))
+            })
+            .await?;
+        timings.encode = encode;
+        timings.queue += queue;
+        Ok((
+            DepthResponse {
+                bytes,
+                format,
+                content_type: format.content_type(),
+                info,
+                timings,
+            },
+            report,
+        ))
+    }
+}

@@ -6,8 +6,14 @@
 //! wall time of the whole call, so it also holds the pools' hand-offs), plus the image size,
 //! model and settings. Each stage's median is taken on its own, so the medians need not add up
 //! to `total_ms`.
+//!
+//! With `--points FILE` (and `--points-frame`, `--points-method`) every measured frame is run
+//! twice, alternately: once without points (the baseline above) and once with them (a metric
+//! map); the line adds `points` (how many the file holds), `points_used`, `points_rejected`,
+//! `metric_ms` (median of the metric step itself), `metric_total_ms` (median wall time with
+//! points) and `added_ms` = `metric_total_ms − total_ms`, both measured in the same run.
 
-use super::depth::{ModelArgs, depth_once, runtime};
+use super::depth::{ModelArgs, PointsArgs, depth_metric_once, depth_once, runtime};
 use crate::codec::DepthFormat;
 use anyhow::{Context, bail};
 use std::path::PathBuf;
@@ -28,6 +34,8 @@ pub struct BenchDepthArgs {
     pub format: DepthFormat,
     #[command(flatten)]
     pub model: ModelArgs,
+    #[command(flatten)]
+    pub points: PointsArgs,
 }
 
 fn median_ms(mut v: Vec<Duration>) -> f64 {
@@ -58,10 +66,16 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         .with_context(|| format!("reading {}", args.image.display()))?
         .into();
 
+    let points = args.points.load()?;
     let rt = runtime()?;
     for _ in 0..args.warmup {
         depth_once(&rt, &services, bytes.clone(), &opts, args.format)?;
+        if let Some(p) = &points {
+            depth_metric_once(&rt, &services, bytes.clone(), &opts, p, args.format)?;
+        }
     }
+    let (mut metric_step, mut metric_total) = (Vec::new(), Vec::new());
+    let mut report = None;
     let mut stages: [Vec<Duration>; 8] = Default::default();
     let mut info = None;
     for _ in 0..args.frames {
@@ -82,6 +96,13 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
             v.push(d);
         }
         info = Some(out.info);
+        if let Some(p) = &points {
+            let t = Instant::now();
+            let (_, r) = depth_metric_once(&rt, &services, bytes.clone(), &opts, p, args.format)?;
+            metric_total.push(t.elapsed());
+            metric_step.push(r.elapsed);
+            report = Some(r);
+        }
     }
     let info = info.expect("at least one frame");
     let [
@@ -94,7 +115,7 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         encode,
         total,
     ] = stages.map(|v| ms(median_ms(v)));
-    let line = serde_json::json!({
+    let mut line = serde_json::json!({
         "image": args.image.display().to_string(),
         "width": info.input_width,
         "height": info.input_height,
@@ -116,6 +137,21 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         "encode_ms": encode,
         "total_ms": total,
     });
+    if let (Some(p), Some(r)) = (&points, report) {
+        let metric_total = ms(median_ms(metric_total));
+        let extra = serde_json::json!({
+            "points": p.points.len(),
+            "points_method": r.method.name(),
+            "points_used": r.used,
+            "points_rejected": r.rejected,
+            "metric_ms": ms(median_ms(metric_step)),
+            "metric_total_ms": metric_total,
+            "added_ms": ms(metric_total - total),
+        });
+        if let (Some(obj), serde_json::Value::Object(more)) = (line.as_object_mut(), extra) {
+            obj.extend(more);
+        }
+    }
     println!("{line}");
     Ok(())
 }

@@ -4,13 +4,17 @@
 //! The format comes from `--format`, else from OUT's extension (.png → png16, .exr, .npy);
 //! `--format colormap` writes an inferno PNG whatever the extension. `--model` is `prior`
 //! (native), `prior-onnx` (the embedded ONNX prior) or a model folder / manifest file.
+//! With `--points FILE` (CSV `row,column,depth` or JSON) the map is metric (metres, SPEC §7).
 
 use crate::codec::DepthFormat;
 use crate::depth::guided::GuidedParams;
+use crate::depth::metric::PointsMethod;
+use crate::depth::points::Frame;
 use crate::engine::{Manifest, PoolConfig};
 use crate::enhance::{EnhanceParams, Method};
 use crate::pipeline::{
-    DepthOptions, DepthResponse, EMBEDDED_PRIOR, OutputSize, PRIOR, Refine, Services,
+    DepthOptions, DepthResponse, EMBEDDED_PRIOR, OutputSize, PRIOR, PointsInput, PointsReport,
+    Refine, Services,
 };
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -96,6 +100,40 @@ impl ModelArgs {
     }
 }
 
+/// Range points for a metric map (shared by `depth` and `bench depth`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PointsArgs {
+    /// Range points: CSV with the header `row,column,depth` or JSON
+    /// `[{"row","column","depth"}]`, depth in metres. Makes the map metric.
+    #[arg(long)]
+    pub points: Option<PathBuf>,
+    /// Frame WIDTHxHEIGHT of the points' row/column (default: the image's pixels), e.g. 320x240
+    /// for FLSea's feature files.
+    #[arg(long, requires = "points")]
+    pub points_frame: Option<Frame>,
+    /// robust (default), global or points-only.
+    #[arg(long, requires = "points", default_value = "robust")]
+    pub points_method: PointsMethod,
+}
+
+impl PointsArgs {
+    /// The parsed points, when `--points` is given.
+    pub fn load(&self) -> anyhow::Result<Option<PointsInput>> {
+        let Some(path) = &self.points else {
+            return Ok(None);
+        };
+        let bytes =
+            std::fs::read(path).with_context(|| format!("reading points {}", path.display()))?;
+        let points = crate::depth::points::parse(&bytes)
+            .with_context(|| format!("points file {}", path.display()))?;
+        Ok(Some(PointsInput {
+            points,
+            frame: self.points_frame,
+            method: self.points_method,
+        }))
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub struct DepthArgs {
     /// Input image (PNG, JPEG, TIFF or WebP).
@@ -108,6 +146,8 @@ pub struct DepthArgs {
     pub format: Option<DepthFormat>,
     #[command(flatten)]
     pub model: ModelArgs,
+    #[command(flatten)]
+    pub points: PointsArgs,
 }
 
 /// `--format`, else the format OUT's extension implies.
@@ -143,6 +183,18 @@ pub fn depth_once(
     Ok(rt.block_on(services.depth(bytes, opts, format))?)
 }
 
+/// Run the pipeline with points on one frame (a metric map).
+pub fn depth_metric_once(
+    rt: &tokio::runtime::Runtime,
+    services: &Services,
+    bytes: bytes::Bytes,
+    opts: &DepthOptions,
+    points: &PointsInput,
+    format: DepthFormat,
+) -> anyhow::Result<(DepthResponse, PointsReport)> {
+    Ok(rt.block_on(services.depth_metric(bytes, opts, points, format))?)
+}
+
 pub fn run(args: DepthArgs) -> anyhow::Result<()> {
     // Everything that can be checked before reading a byte.
     let format = output_format(args.format, &args.output)?;
@@ -151,10 +203,23 @@ pub fn run(args: DepthArgs) -> anyhow::Result<()> {
     let opts = args.model.options(model);
     opts.validate()?;
 
+    let points = args.points.load()?;
+
     let bytes =
         std::fs::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
-    let out = depth_once(&runtime()?, &services, bytes.into(), &opts, format)
-        .with_context(|| format!("estimating depth for {}", args.input.display()))?;
+    let rt = runtime()?;
+    let (out, report) = match &points {
+        Some(p) => {
+            let (out, r) = depth_metric_once(&rt, &services, bytes.into(), &opts, p, format)
+                .with_context(|| format!("estimating metric depth for {}", args.input.display()))?;
+            (out, Some(r))
+        }
+        None => (
+            depth_once(&rt, &services, bytes.into(), &opts, format)
+                .with_context(|| format!("estimating depth for {}", args.input.display()))?,
+            None,
+        ),
+    };
     std::fs::write(&args.output, &out.bytes)
         .with_context(|| format!("writing {}", args.output.display()))?;
     let i = &out.info;
@@ -171,5 +236,18 @@ pub fn run(args: DepthArgs) -> anyhow::Result<()> {
         i.range_max,
         out.timings.total().as_secs_f64() * 1e3,
     );
+    if let Some(r) = report {
+        eprintln!(
+            "points ({}): {} used, {} rejected as outliers, {} dropped (non-finite {}, depth ≤ 0 {}, \
+             outside the frame {}); png16 is 0.001 m per count",
+            r.method,
+            r.used,
+            r.rejected,
+            r.dropped.total(),
+            r.dropped.non_finite,
+            r.dropped.non_positive,
+            r.dropped.out_of_frame,
+        );
+    }
     Ok(())
 }

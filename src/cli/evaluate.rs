@@ -7,11 +7,14 @@
 
 use crate::codec::{self, DecodeLimits};
 use crate::depth::Convention;
+use crate::depth::metric::PointsMethod;
+use crate::depth::points::{self as pts, Frame, Perturb};
 use crate::engine::PoolConfig;
 use crate::enhance::{EnhanceParams, Method};
 use crate::eval::dataset::{self, DEFAULT_METHODS, Pair, Prediction, Sample};
+use crate::eval::points::{PointsTable, points_file_names};
 use crate::eval::{Align, EvalOptions, Evaluation, evaluate, parse_convention, table};
-use crate::pipeline::{DepthOptions, EMBEDDED_PRIOR, PRIOR, Refine, Services};
+use crate::pipeline::{DepthOptions, EMBEDDED_PRIOR, PRIOR, PointsInput, Refine, Services};
 use anyhow::{Context, bail};
 use image::RgbImage;
 use std::io::IsTerminal;
@@ -95,6 +98,45 @@ pub struct EvaluateArgs {
     /// Worker threads for dataset mode (default: the number of cores).
     #[arg(long)]
     pub workers: Option<usize>,
+
+    /// Dataset mode with range points: the folder of points files (for image stem S:
+    /// `S_features.csv`, `S.csv` or `S.json`). Rows are then points methods, scored in metres.
+    #[arg(long, conflicts_with_all = ["pred", "compare"])]
+    pub points: Option<PathBuf>,
+
+    /// Frame WIDTHxHEIGHT of the points' row/column (default: each image's pixels).
+    #[arg(long, requires = "points")]
+    pub points_frame: Option<Frame>,
+
+    /// Points methods to compare, comma-separated: robust, global, points-only.
+    #[arg(
+        long,
+        requires = "points",
+        value_delimiter = ',',
+        default_value = "robust,global,points-only"
+    )]
+    pub points_method: Vec<PointsMethod>,
+
+    /// Enhancement before the model with --points (default fusion, as `/depth`).
+    #[arg(long, requires = "points", default_value = "fusion", value_parser = parse_method)]
+    pub enhance: Method,
+
+    /// Measurement knob: this fraction of each file's points gets its depth multiplied by a
+    /// factor drawn uniformly from [0.3, 3].
+    #[arg(long, requires = "points", default_value_t = 0.0)]
+    pub points_outliers: f64,
+
+    /// Measurement knob: multiplicative noise, every depth × exp(REL·n), n standard normal.
+    #[arg(long, requires = "points", default_value_t = 0.0)]
+    pub points_noise: f64,
+
+    /// Measurement knob: keep a random subset of N points per file.
+    #[arg(long, requires = "points")]
+    pub points_keep: Option<usize>,
+
+    /// Seed of the knobs (each file also mixes in its name, so files differ).
+    #[arg(long, requires = "points", default_value_t = 0)]
+    pub points_seed: u64,
 }
 
 fn parse_align(s: &str) -> Result<Align, String> {
@@ -137,6 +179,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&out)?);
             Ok(())
         }
+        (None, Some(images)) if args.points.is_some() => run_points_dataset(images, &args, &opts),
         (None, Some(images)) => run_dataset(images, &args, &opts),
         _ => bail!("give either --pred FILE (one pair) or --images DIR (dataset mode) with --gt"),
     }
@@ -331,6 +374,143 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         TableFormat::Json => println!("{}", table::json(&report)),
     }
     if report.pairs == 0 {
+        bail!(
+            "none of the {} pairs could be evaluated (see skipped)",
+            pairing.pairs.len()
+        );
+    }
+    Ok(())
+}
+
+/// Dataset mode with range points: for every pair, load its points file, apply the knobs,
+/// predict the relative map once per points method and score the metric maps (`align=auto`
+/// is `none` for them). Pairs whose points file is missing or unusable are skipped, so every
+/// row is over the same images.
+fn run_points_dataset(
+    images: &Path,
+    args: &EvaluateArgs,
+    opts: &EvalOptions,
+) -> anyhow::Result<()> {
+    let dir = args.points.as_deref().expect("checked by the caller");
+    let perturb = Perturb {
+        keep: args.points_keep,
+        outliers: args.points_outliers,
+        noise: args.points_noise,
+        seed: args.points_seed,
+    };
+    perturb.validate()?;
+    let mut methods: Vec<PointsMethod> = Vec::new();
+    for &m in &args.points_method {
+        if methods.contains(&m) {
+            bail!("--points-method lists {m} twice");
+        }
+        methods.push(m);
+    }
+    if methods.is_empty() {
+        bail!("--points-method lists no method");
+    }
+    let same_folder = std::fs::canonicalize(images).ok() == std::fs::canonicalize(&args.gt).ok();
+    let pairing = if same_folder {
+        dataset::pair_in_one_folder(&list(images)?)
+    } else {
+        dataset::pair_by_stem(&list(images)?, &list(&args.gt)?)
+    };
+    if pairing.pairs.is_empty() {
+        bail!(
+            "no image in {} has ground truth in {}",
+            images.display(),
+            args.gt.display()
+        );
+    }
+    let workers = args
+        .workers
+        .unwrap_or_else(crate::config::available_cores)
+        .max(1);
+    let (services, model) = services_for(args.model.as_deref(), workers)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let handle = runtime.handle().clone();
+    let limits = *services.limits();
+    let depth_opts = DepthOptions {
+        model: Some(model),
+        enhance: EnhanceParams {
+            method: args.enhance,
+            ..EnhanceParams::default()
+        },
+        refine: args.refine,
+        ..DepthOptions::default()
+    };
+
+    let one = |p: &Pair| -> Result<Vec<(crate::eval::Metrics, usize, usize)>, String> {
+        let read = |dir: &Path, name: &str| {
+            std::fs::read(dir.join(name)).map_err(|e| format!("cannot read {name}: {e}"))
+        };
+        let names = points_file_names(&p.stem);
+        let name = names
+            .iter()
+            .find(|n| dir.join(n).is_file())
+            .ok_or_else(|| format!("no points file ({})", names.join(", ")))?;
+        let points = pts::parse(&read(dir, name)?).map_err(|e| format!("{name}: {e}"))?;
+        let points = perturb.apply(&points, pts::salt_of(&p.stem));
+        let img = Arc::new(
+            codec::decode_rgb8(&read(images, &p.image)?, &limits)
+                .map_err(|e| format!("image {}: {e}", p.image))?,
+        );
+        let gt = codec::decode_depth(&read(&args.gt, &p.gt)?, args.gt_scale, &limits)
+            .map_err(|e| format!("ground truth {}: {e}", p.gt))?;
+        // One relative prediction, then each method on it.
+        let relative = handle
+            .block_on(services.predict_image(img.clone(), &depth_opts))
+            .map_err(|e| e.to_string())?;
+        methods
+            .iter()
+            .map(|&method| {
+                let input = PointsInput {
+                    points: points.clone(),
+                    frame: args.points_frame,
+                    method,
+                };
+                let (metric, report) =
+                    crate::pipeline::metric_from_relative(&img, relative.clone(), &input)
+                        .map_err(|e| format!("{method}: {e}"))?;
+                let o = EvalOptions {
+                    pred_convention: metric.info.convention,
+                    ..*opts
+                };
+                let e =
+                    evaluate(&metric.map, &gt, None, &o).map_err(|e| format!("{method}: {e}"))?;
+                Ok((e.metrics, report.used, report.rejected))
+            })
+            .collect()
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .build()?;
+    let results: Vec<(String, Result<Vec<_>, String>)> = pool.install(|| {
+        use rayon::prelude::*;
+        pairing
+            .pairs
+            .par_iter()
+            .map(|p| (p.image.clone(), one(p)))
+            .collect()
+    });
+    let mut skipped = pairing.unmatched;
+    let mut rows = Vec::new();
+    for (name, r) in results {
+        match r {
+            Ok(row) => rows.push(row),
+            Err(reason) => skipped.push(dataset::Skipped { name, reason }),
+        }
+    }
+    let table = PointsTable::from_rows(&methods, &rows, skipped);
+    match args.format.unwrap_or(TableFormat::Markdown) {
+        TableFormat::Markdown => print!("{}", table.markdown()),
+        TableFormat::Json => println!("{}", serde_json::to_string_pretty(&table)?),
+    }
+    if table.pairs == 0 {
         bail!(
             "none of the {} pairs could be evaluated (see skipped)",
             pairing.pairs.len()

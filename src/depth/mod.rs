@@ -9,8 +9,12 @@
 //! - [`prior`]: the native `prior` backend, `d = 0.46353632 + 0.49598983·R − 0.38875134·M`.
 //! - [`guided`]: He et al.'s guided filter in its O(1) box-filter form.
 //! - [`resize`]: bilinear resizing with half-pixel centres and the 2×2 average downsample.
+//! - [`points`]: sparse range points (parsing, frame mapping, measurement knobs) and
+//!   [`metric`]: metric depth from them and the relative map (SPEC §7).
 
 pub mod guided;
+pub mod metric;
+pub mod points;
 pub mod prior;
 pub mod resize;
 pub mod rmi;

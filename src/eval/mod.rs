@@ -8,6 +8,7 @@
 pub mod align;
 pub mod dataset;
 pub mod metrics;
+pub mod points;
 pub mod resize;
 pub mod table;
 

@@ -2,19 +2,25 @@
 //! [`crate::pipeline::Services::depth`]. The response says what the map is: `X-Model`,
 //! `X-Depth-Convention`, `X-Depth-Min`/`X-Depth-Max`, `X-Depth-Scale` (png16) and
 //! `Server-Timing`.
+//!
+//! With a `points` part (multipart with `image` and `points`, SPEC §7) the map is metric:
+//! metres, convention `metric`, png16 at 0.001 m per count (`X-Depth-Scale: 65.535`), plus
+//! `X-Points-Used`, `X-Points-Rejected` and `X-Points-Method`.
 
-use axum::extract::{Query, State};
+use axum::extract::{FromRequest, Query, Request, State};
 use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 
 use super::enhance::{MethodName, server_timing};
-use super::input::{ImageUpload, negotiate};
+use super::input::{ImageUpload, media_type, multipart_parts, negotiate};
 use super::problem::ApiError;
 use super::state::AppState;
 use crate::codec::DepthFormat;
+use crate::depth::metric::PointsMethod;
+use crate::depth::points::Frame;
 use crate::enhance::{EnhanceParams, Method};
-use crate::pipeline::{DepthOptions, OutputSize, Refine};
+use crate::pipeline::{DepthOptions, OutputSize, PointsInput, Refine};
 
 /// Depth encodings.
 #[derive(utoipa::ToSchema)]
@@ -72,6 +78,75 @@ pub struct DepthQuery {
     /// `input` (default: the uploaded image's size) or `model` (the model's native output size).
     #[param(value_type = Option<SizeName>)]
     pub size: Option<String>,
+    /// With a `points` part: the frame `WIDTHxHEIGHT` the points' row/column are in (default: the uploaded image's pixels).
+    #[param(example = "320x240")]
+    pub points_frame: Option<String>,
+    /// With a `points` part: `robust` (default), `global` or `points-only`.
+    #[param(value_type = Option<PointsMethodName>)]
+    pub points_method: Option<String>,
+}
+
+/// multipart/form-data upload of `/depth`.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct DepthForm {
+    /// The image (PNG, JPEG, TIFF or WebP).
+    #[schema(value_type = String, format = Binary)]
+    image: Vec<u8>,
+    /// Optional range points for a metric map: CSV `row,column,depth` (header required) or JSON
+    /// `[{"row": r, "column": c, "depth": d}]`, row/column in pixels of `points_frame`, depth in metres.
+    #[schema(value_type = Option<String>, format = Binary)]
+    points: Option<Vec<u8>>,
+}
+
+/// Metric-depth methods (SPEC §7).
+#[derive(utoipa::ToSchema)]
+#[schema(rename_all = "kebab-case")]
+#[allow(dead_code)]
+pub enum PointsMethodName {
+    Robust,
+    Global,
+    PointsOnly,
+}
+
+/// `points_frame` and `points_method` parsed (400 on a bad value).
+pub fn points_params(
+    points_frame: Option<&str>,
+    points_method: Option<&str>,
+) -> Result<(Option<Frame>, Option<PointsMethod>), ApiError> {
+    let frame = points_frame
+        .map(|f| f.parse::<Frame>())
+        .transpose()
+        .map_err(crate::error::Error::from)?;
+    let method = points_method
+        .map(|m| m.parse::<PointsMethod>())
+        .transpose()
+        .map_err(crate::error::Error::from)?;
+    Ok((frame, method))
+}
+
+/// The points options of a query with the points bytes: parsed points, frame, method. Without
+/// points, `points_frame`/`points_method` are a 400 (they would be silently ignored).
+pub fn points_of(
+    points_frame: Option<&str>,
+    points_method: Option<&str>,
+    bytes: Option<&[u8]>,
+) -> Result<Option<PointsInput>, ApiError> {
+    let (frame, method) = points_params(points_frame, points_method)?;
+    let Some(bytes) = bytes else {
+        if frame.is_some() || method.is_some() {
+            return Err(ApiError::bad_parameter(
+                "points_frame and points_method apply only with a 'points' part",
+            ));
+        }
+        return Ok(None);
+    };
+    let points = crate::depth::points::parse(bytes).map_err(crate::error::Error::from)?;
+    Ok(Some(PointsInput {
+        points,
+        frame,
+        method: method.unwrap_or_default(),
+    }))
 }
 
 /// The pipeline options of a query (400 on a bad value).
@@ -141,7 +216,10 @@ fn num(v: f32) -> HeaderValue {
     description = "Enhancement (`enhance`, default `fusion`) → model (`prior` = UDepth's domain projection computed natively; \
         other names are ONNX models, see `/models`) → guided-filter refinement → bilinear resize to `size`. \
         The map is `inverse-relative` (larger = nearer) for UDepth and the prior; the response headers state the \
-        convention and range, and values are never flipped or rescaled silently. png16: `u16 = round(clamp(d / X-Depth-Scale, 0, 1)·65535)`.",
+        convention and range, and values are never flipped or rescaled silently. png16: `u16 = round(clamp(d / X-Depth-Scale, 0, 1)·65535)`. \
+        With a `points` part (multipart `image` + `points`: CSV with the header `row,column,depth` or JSON `[{\"row\", \"column\", \"depth\"}]`, \
+        depth in metres) the map is metric (metres, larger = farther; png16 at 0.001 m per count, `X-Depth-Scale` 65.535), made by `points_method`; \
+        points that are non-finite, non-positive or outside `points_frame` are dropped; too few usable points is a 422.",
     params(DepthQuery),
     request_body(
         description = "The image: raw bytes with an image Content-Type, or multipart/form-data with the field `image`",
@@ -151,7 +229,7 @@ fn num(v: f32) -> HeaderValue {
             (super::openapi::Binary = "image/tiff"),
             (super::openapi::Binary = "image/webp"),
             (super::openapi::Binary = "application/octet-stream"),
-            (super::openapi::ImageForm = "multipart/form-data"),
+            (DepthForm = "multipart/form-data"),
         )
     ),
     responses(
@@ -170,6 +248,10 @@ fn num(v: f32) -> HeaderValue {
                 ("X-Depth-Scale" = f32, description = "png16 only: the value that maps to 65535"),
                 ("X-Depth-Width" = u32, description = "Width of the map"),
                 ("X-Depth-Height" = u32, description = "Height of the map"),
+                ("X-Points-Used" = u32, description = "With points: the points the metric map rests on"),
+                ("X-Points-Rejected" = u32, description = "With points: usable points rejected as outliers"),
+                ("X-Points-Dropped" = u32, description = "With points: points dropped before the method (non-finite, depth ≤ 0, outside the frame)"),
+                ("X-Points-Method" = String, description = "With points: the method used"),
                 ("Server-Timing" = String, description = "Stage durations in ms: `decode;dur=…, enhance;dur=…, preprocess;dur=…, queue;dur=…, infer;dur=…, postprocess;dur=…, encode;dur=…`"),
                 ("Vary" = String, description = "`Accept`"),
             )
@@ -179,12 +261,40 @@ fn num(v: f32) -> HeaderValue {
 pub async fn depth(
     State(state): State<AppState>,
     Query(q): Query<DepthQuery>,
-    headers: HeaderMap,
-    ImageUpload(bytes): ImageUpload,
+    req: Request,
 ) -> Result<Response, ApiError> {
+    let headers = req.headers().clone();
     let opts = options_of(&q)?;
     let format = depth_format(q.format.as_deref(), &headers)?;
-    let out = state.services()?.depth(bytes, &opts, format).await?;
+    // Bad values are refused before the body is read.
+    points_params(q.points_frame.as_deref(), q.points_method.as_deref())?;
+    let (bytes, points_bytes) = if media_type(&headers).as_deref() == Some("multipart/form-data") {
+        let mut parts = multipart_parts(req, &["image", "points"]).await?;
+        let points = parts.remove("points");
+        let image = parts.remove("image").ok_or_else(|| {
+            ApiError::bad_parameter(if points.is_some() {
+                "the multipart body has a 'points' part but no 'image' part"
+            } else {
+                "the multipart body has no field named 'image'"
+            })
+        })?;
+        (image, points)
+    } else {
+        (ImageUpload::from_request(req, &()).await?.0, None)
+    };
+    let points = points_of(
+        q.points_frame.as_deref(),
+        q.points_method.as_deref(),
+        points_bytes.as_deref(),
+    )?;
+    let services = state.services()?;
+    let (out, report) = match &points {
+        Some(p) => {
+            let (out, report) = services.depth_metric(bytes, &opts, p, format).await?;
+            (out, Some(report))
+        }
+        None => (services.depth(bytes, &opts, format).await?, None),
+    };
     let info = &out.info;
     let mut res = out.bytes.into_response();
     let h = res.headers_mut();
@@ -207,6 +317,12 @@ pub async fn depth(
     }
     h.insert("x-depth-width", HeaderValue::from(info.width));
     h.insert("x-depth-height", HeaderValue::from(info.height));
+    if let Some(r) = report {
+        h.insert("x-points-used", HeaderValue::from(r.used));
+        h.insert("x-points-rejected", HeaderValue::from(r.rejected));
+        h.insert("x-points-dropped", HeaderValue::from(r.dropped.total()));
+        h.insert("x-points-method", HeaderValue::from_static(r.method.name()));
+    }
     h.insert("server-timing", server_timing(&out.timings));
     h.insert(header::VARY, HeaderValue::from_static("accept"));
     Ok(res)

@@ -75,6 +75,11 @@ pub struct EvaluateQuery {
     pub gt_scale: Option<f64>,
     /// Scale of a 16-bit PNG uploaded prediction (default 1/65535, matching `/depth`'s png16 with `X-Depth-Scale` 1).
     pub pred_scale: Option<f64>,
+    /// With `image` and `points`: the frame `WIDTHxHEIGHT` of the points' coordinates (default: the image's pixels).
+    pub points_frame: Option<String>,
+    /// With `image` and `points`: `robust` (default), `global` or `points-only`; the metric map is scored (`align=auto` = none).
+    #[param(value_type = Option<super::depth::PointsMethodName>)]
+    pub points_method: Option<String>,
 }
 
 /// The scores of one prediction.
@@ -92,6 +97,10 @@ pub struct EvaluationResult {
     #[serde(flatten)]
     #[schema(value_type = Object)]
     pub evaluation: Evaluation,
+    /// With `points`: `{method, used, rejected, dropped: {non_finite, non_positive, out_of_frame}, prior_weight}`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub points: Option<crate::pipeline::PointsReport>,
 }
 
 /// `/evaluate` with `compare`.
@@ -215,10 +224,12 @@ fn decode_all(
         and either `prediction` (a depth file, convention `pred_convention`) or `image` (the service predicts it with `model` \
         after `enhance`, or once per method of `compare`); optional `mask` (8-bit, non-zero = valid; must have the ground truth's \
         size, else 422). A prediction of another size is resized bilinearly to the ground truth (reported in `resized`). \
-        Ground truth with no valid pixel, or a degenerate alignment fit, is a 422.",
+        Ground truth with no valid pixel, or a degenerate alignment fit, is a 422. \
+        With `image` and `points` (as `/depth`), the service makes the metric map with `points_method` and scores it \
+        in metres (`align=auto` is then `none`); the result adds `points` (used, rejected, dropped).",
     params(EvaluateQuery),
     request_body(
-        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`",
+        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`, optional `points` (with `image`)",
         content((super::openapi::EvaluateForm = "multipart/form-data"))
     ),
     responses(
@@ -241,7 +252,23 @@ pub async fn evaluate(
 ) -> Result<Json<EvaluateResponse>, ApiError> {
     let (opts, gt_scale, pred_scale) = options_of(&q)?;
     require_multipart(req.headers())?;
-    let parts = multipart_parts(req, &["ground_truth", "prediction", "image", "mask"]).await?;
+    super::depth::points_params(q.points_frame.as_deref(), q.points_method.as_deref())?;
+    let mut parts = multipart_parts(
+        req,
+        &["ground_truth", "prediction", "image", "mask", "points"],
+    )
+    .await?;
+    let points_bytes = parts.remove("points");
+    if points_bytes.is_some() && !parts.contains_key("image") {
+        return Err(ApiError::bad_parameter(
+            "a 'points' part needs an 'image' part (the service makes the metric map from both)",
+        ));
+    }
+    let points = super::depth::points_of(
+        q.points_frame.as_deref(),
+        q.points_method.as_deref(),
+        points_bytes.as_deref(),
+    )?;
     if !parts.contains_key("ground_truth") {
         return Err(ApiError::bad_parameter(
             "the multipart body has no 'ground_truth' part",
@@ -301,6 +328,7 @@ pub async fn evaluate(
             method: None,
             model: None,
             evaluation,
+            points: None,
         })));
     }
 
@@ -318,7 +346,18 @@ pub async fn evaluate(
             size: OutputSize::Input,
             ..DepthOptions::default()
         };
-        let p = services.predict_image(image.clone(), &depth_opts).await?;
+        let (p, report) = match &points {
+            Some(pts) => {
+                let (p, r) = services
+                    .predict_metric_image(image.clone(), &depth_opts, pts)
+                    .await?;
+                (p, Some(r))
+            }
+            None => (
+                services.predict_image(image.clone(), &depth_opts).await?,
+                None,
+            ),
+        };
         let convention: Convention = p.info.convention;
         model_name = p.info.model.clone();
         let opts = EvalOptions {
@@ -336,6 +375,7 @@ pub async fn evaluate(
             method: Some(method.name().to_owned()),
             model: Some(p.info.model),
             evaluation,
+            points: report,
         });
     }
     if compare {

@@ -45,6 +45,9 @@ pub struct EvaluateForm {
     /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
     #[schema(value_type = Option<String>, format = Binary)]
     mask: Option<Vec<u8>>,
+    /// With `image`: range points (as `/depth`'s `points`); the metric map is then scored.
+    #[schema(value_type = Option<String>, format = Binary)]
+    points: Option<Vec<u8>>,
 }
 
 /// Name of the bearer security scheme.
@@ -77,6 +80,7 @@ pub const SECURITY_SCHEME: &str = "bearer";
         super::depth::DepthFormatName,
         super::depth::RefineName,
         super::depth::SizeName,
+        super::depth::PointsMethodName,
         super::evaluate::AlignName,
         super::evaluate::ConventionName,
     )),

@@ -9,6 +9,7 @@ mod depth_cli;
 mod depth_math;
 mod depth_onnx;
 mod depth_pipeline;
+mod depth_points;
 mod depth_support;
 mod engine_manifest;
 mod engine_metrics;

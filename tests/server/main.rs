@@ -7,5 +7,6 @@ mod http_api;
 mod http_errors;
 mod http_load;
 mod http_ops;
+mod http_points;
 mod http_shutdown;
 mod http_support;

@@ -1,0 +1,783 @@
+//! Metric depth from sparse range points and the model's relative map (SPEC §7), as pure
+//! functions over buffers. Three methods ([`PointsMethod`]):
+//!
+//! - `points-only`: the points alone, depth interpolated linearly over their Delaunay
+//!   triangulation (`spade`) inside the convex hull, nearest point outside. No image, no
+//!   model: the honest baseline.
+//! - `global`: the published baseline (MiDaS, VI-Depth): one least-squares scale and shift of
+//!   the relative map in inverse depth, `1/d ≈ s·p + t`, no robustness; an aligned inverse
+//!   depth below `1/(GLOBAL_CAP_FACTOR·max point depth)` is held there (farther than any
+//!   point, never "nearest").
+//! - `robust` (default), in log depth `ℓ = ln d`, with `q = −ln max(p, REL_FLOOR)` the
+//!   relative map as a log depth up to scale:
+//!   1. points at the same pixel position are merged (geometric mean);
+//!   2. the *prior weight* `b` is chosen from [`PRIOR_WEIGHTS`] by leave-one-out: each point's
+//!      `v = ℓ − b·q` is predicted from its Delaunay neighbours (below); the `b` with the
+//!      smallest median absolute error wins, ties to the smaller. So the relative map shapes
+//!      the result exactly as much as it predicts held-out points (on FLSea it mostly does
+//!      not, and `b = 0`);
+//!   3. outlier rejection, [`REJECT_ROUNDS`] rounds, per input reading (two readings at one
+//!      pixel are judged separately): a vertex's prediction is a Huber-weighted
+//!      plane fit (3 IRLS steps) of `v` over up to [`NEIGHBOURS`] nearest kept points among
+//!      its 1- and 2-ring Delaunay neighbours; residual `r`; threshold
+//!      `τ = max(REJECT_SIGMAS·1.4826·MAD(r), REJECT_FLOOR)`; a point is rejected when
+//!      `|r| > τ` and fewer than [`REJECT_SUPPORT`] of those neighbours lie within `τ` of it
+//!      (so a point at a real depth edge, which agrees with its own side, is kept);
+//!   4. densification of the residual `v` of the kept points: linear over their Delaunay
+//!      triangles inside the hull; outside, a weighted plane fit of the [`EXTRAP_K`] nearest
+//!      points (weights `1/(dist + EXTRAP_OFFSET·L)²` with `L = 0.0874·diagonal`, ridge [`EXTRAP_RIDGE`] on the slopes)
+//!      evaluated on a grid every [`EXTRAP_STEP`] pixels and bilinearly interpolated, held
+//!      within [`EXTRAP_MARGIN`] of those points' range;
+//!   5. `ℓ(x) = v(x) + b·q(x)`, then a guided filter (radius [`EDGE_RADIUS`], ε
+//!      [`EDGE_EPS`]) of `ℓ` with the image's luma as guide, so the correction follows image
+//!      edges rather than triangle edges; `d = exp(ℓ)`.
+//!
+//! Why log depth: a relative error is symmetric there, an outlier factor of ×3 and ×⅓ are
+//! equally far, and a planar patch's depth is smooth in it.
+
+use std::fmt;
+use std::str::FromStr;
+
+use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
+
+use super::DepthMap;
+use super::guided::{GuidedParams, guided_filter};
+use super::points::{MapPoint, PointsError};
+
+/// Floor of the relative map before its logarithm (its range is [0.001, 1]).
+pub const REL_FLOOR: f64 = 1e-3;
+/// `global`: aligned inverse depth is held at or above `1/(this · largest point depth)`.
+pub const GLOBAL_CAP_FACTOR: f64 = 2.0;
+/// `robust`: candidate weights of the relative map's log shape.
+pub const PRIOR_WEIGHTS: [f64; 4] = [0.0, 0.25, 0.5, 1.0];
+/// `robust`: neighbours of a point's leave-one-out prediction.
+pub const NEIGHBOURS: usize = 10;
+/// `robust`: rejection rounds (each on the points kept by the previous one).
+pub const REJECT_ROUNDS: usize = 3;
+/// `robust`: threshold in robust standard deviations of the residuals.
+pub const REJECT_SIGMAS: f64 = 3.0;
+/// `robust`: smallest threshold in log depth (≈ ±16 %): clean points are never rejected for
+/// residuals smaller than the scene's own roughness.
+pub const REJECT_FLOOR: f64 = 0.15;
+/// `robust`: neighbours within the threshold that keep a point anyway.
+pub const REJECT_SUPPORT: usize = 2;
+/// `robust`: fewer points than this skip the rejection (nothing to vote with).
+pub const REJECT_MIN_POINTS: usize = 6;
+/// `robust`: points in the plane fit outside the hull.
+pub const EXTRAP_K: usize = 12;
+/// `robust`: ridge on the plane's slopes outside the hull (relative to the weights).
+pub const EXTRAP_RIDGE: f64 = 0.1;
+/// `robust`: weight offset of the plane fit outside the hull, in neighbourhood scales.
+pub const EXTRAP_OFFSET: f64 = 0.1;
+/// `robust`: weight offset of the leave-one-out plane fits, in neighbourhood scales.
+pub const LOO_OFFSET: f64 = 0.3;
+/// `robust`: ridge of the leave-one-out plane fits, relative to their total weight.
+pub const LOO_RIDGE: f64 = 1e-2;
+/// `robust`: grid step (pixels) of the extrapolated field.
+pub const EXTRAP_STEP: usize = 8;
+/// `robust`: extrapolated log depth stays within this of its points' range (≈ ×1.22).
+pub const EXTRAP_MARGIN: f64 = 0.2;
+/// `robust`: guided filter of the log depth.
+pub const EDGE_RADIUS: u32 = 4;
+pub const EDGE_EPS: f32 = 0.01;
+/// Neighbourhood length scale as a fraction of the image diagonal (plane fits' coordinates
+/// and weights are expressed in it).
+const SCALE_OF_DIAG: f64 = 0.0874;
+
+/// How metric depth is made from the points (`points_method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PointsMethod {
+    /// Outlier rejection + log-residual densification shaped by the relative map (default).
+    #[default]
+    Robust,
+    /// One least-squares scale-shift of the relative map in inverse depth.
+    Global,
+    /// The points interpolated alone.
+    PointsOnly,
+}
+
+impl PointsMethod {
+    pub const ALL: [PointsMethod; 3] = [
+        PointsMethod::Robust,
+        PointsMethod::Global,
+        PointsMethod::PointsOnly,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            PointsMethod::Robust => "robust",
+            PointsMethod::Global => "global",
+            PointsMethod::PointsOnly => "points-only",
+        }
+    }
+
+    /// Fewest usable points the method accepts: a triangle for `robust`, two unknowns for
+    /// `global`, one for `points-only` (nearest everywhere).
+    pub fn min_points(self) -> usize {
+        match self {
+            PointsMethod::Robust => 3,
+            PointsMethod::Global => 2,
+            PointsMethod::PointsOnly => 1,
+        }
+    }
+}
+
+impl FromStr for PointsMethod {
+    type Err = PointsError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        PointsMethod::ALL
+            .into_iter()
+            .find(|m| m.name() == s.trim())
+            .ok_or_else(|| {
+                PointsError::BadParameter(format!(
+                    "unknown points_method '{s}' (expected robust, global or points-only)"
+                ))
+            })
+    }
+}
+
+impl fmt::Display for PointsMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A metric map and what the method did with the points.
+#[derive(Debug, Clone)]
+pub struct MetricDepth {
+    /// Metres, larger = farther.
+    pub map: DepthMap,
+    /// Input points the map rests on.
+    pub used: usize,
+    /// Input points the method rejected as outliers (always 0 for `global`, `points-only`).
+    pub rejected: usize,
+    /// `robust`: the weight chosen for the relative map's shape (0 otherwise).
+    pub prior_weight: f64,
+}
+
+/// Metric depth at the size of `relative` (an inverse-relative map) from `points` in its pixel
+/// coordinates. `guide` (the image's luma at the same size) is used by `robust`.
+pub fn metric_depth(
+    relative: &DepthMap,
+    guide: &DepthMap,
+    points: &[MapPoint],
+    method: PointsMethod,
+) -> Result<MetricDepth, PointsError> {
+    let (w, h) = (relative.width as usize, relative.height as usize);
+    if w == 0 || h == 0 || (guide.width, guide.height) != (relative.width, relative.height) {
+        return Err(PointsError::BadParameter(format!(
+            "metric depth needs a non-empty relative map and a guide of its size ({}×{} vs {}×{})",
+            relative.width, relative.height, guide.width, guide.height
+        )));
+    }
+    if points.len() < method.min_points() {
+        return Err(too_few(method, points.len()));
+    }
+    match method {
+        PointsMethod::PointsOnly => points_only(w, h, points),
+        PointsMethod::Global => global(relative, points),
+        PointsMethod::Robust => robust(relative, guide, points),
+    }
+}
+
+fn too_few(method: PointsMethod, usable: usize) -> PointsError {
+    PointsError::TooFew(format!(
+        "points_method {method} needs at least {} usable points, got {usable}",
+        method.min_points()
+    ))
+}
+
+/// A vertex of the triangulation: its position and its index in the merged point list.
+#[derive(Debug, Clone, Copy)]
+struct Vtx {
+    x: f64,
+    y: f64,
+}
+
+impl HasPosition for Vtx {
+    type Scalar = f64;
+    fn position(&self) -> Point2<f64> {
+        Point2::new(self.x, self.y)
+    }
+}
+
+type Tri = DelaunayTriangulation<Vtx>;
+
+/// Points merged by identical position: positions, log depths (geometric mean) and, for each
+/// input point, its merged index.
+struct Merged {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    ld: Vec<f64>,
+    of_input: Vec<usize>,
+}
+
+fn merge(points: &[MapPoint]) -> Merged {
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by(|&a, &b| {
+        (points[a].x, points[a].y)
+            .partial_cmp(&(points[b].x, points[b].y))
+            .expect("finite coordinates")
+    });
+    let mut m = Merged {
+        x: Vec::new(),
+        y: Vec::new(),
+        ld: Vec::new(),
+        of_input: vec![0; points.len()],
+    };
+    let mut count: Vec<f64> = Vec::new();
+    for i in order {
+        let p = points[i];
+        let same = m.x.last() == Some(&p.x) && m.y.last() == Some(&p.y);
+        if !same {
+            m.x.push(p.x);
+            m.y.push(p.y);
+            m.ld.push(0.0);
+            count.push(0.0);
+        }
+        let k = m.x.len() - 1;
+        m.ld[k] += p.depth.ln();
+        count[k] += 1.0;
+        m.of_input[i] = k;
+    }
+    for (l, c) in m.ld.iter_mut().zip(&count) {
+        *l /= c;
+    }
+    m
+}
+
+fn triangulate(xs: &[f64], ys: &[f64]) -> Result<Tri, PointsError> {
+    let v: Vec<Vtx> = xs.iter().zip(ys).map(|(&x, &y)| Vtx { x, y }).collect();
+    Tri::bulk_load_stable(v)
+        .map_err(|e| PointsError::BadParameter(format!("cannot triangulate the points: {e:?}")))
+}
+
+/// Fill `out` inside the triangles of `tri` by linear interpolation of `values` (indexed like
+/// the vertices); `filled` marks the pixels written. Pixel centres are at integer coordinates.
+fn rasterize(tri: &Tri, values: &[f64], w: usize, h: usize, out: &mut [f64], filled: &mut [bool]) {
+    for face in tri.inner_faces() {
+        let [a, b, c] = face.vertices();
+        let (pa, pb, pc) = (a.position(), b.position(), c.position());
+        let (va, vb, vc) = (
+            values[a.fix().index()],
+            values[b.fix().index()],
+            values[c.fix().index()],
+        );
+        let area = (pb.x - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (pb.y - pa.y);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let x0 = pa.x.min(pb.x).min(pc.x).ceil().max(0.0) as usize;
+        let x1 = pa.x.max(pb.x).max(pc.x).floor().min((w - 1) as f64);
+        let y0 = pa.y.min(pb.y).min(pc.y).ceil().max(0.0) as usize;
+        let y1 = pa.y.max(pb.y).max(pc.y).floor().min((h - 1) as f64);
+        if x1 < 0.0 || y1 < 0.0 {
+            continue;
+        }
+        let (x1, y1) = (x1 as usize, y1 as usize);
+        let eps = -1e-9 * area.abs();
+        for y in y0..=y1 {
+            let fy = y as f64;
+            for x in x0..=x1 {
+                let fx = x as f64;
+                // Barycentric weights of b and c, scaled by the signed area.
+                let wb = (fx - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (fy - pa.y);
+                let wc = (pb.x - pa.x) * (fy - pa.y) - (fx - pa.x) * (pb.y - pa.y);
+                let wa = area - wb - wc;
+                let inside = if area > 0.0 {
+                    wa >= eps && wb >= eps && wc >= eps
+                } else {
+                    wa <= -eps && wb <= -eps && wc <= -eps
+                };
+                let i = y * w + x;
+                if inside && !filled[i] {
+                    out[i] = (wa * va + wb * vb + wc * vc) / area;
+                    filled[i] = true;
+                }
+            }
+        }
+    }
+}
+
+fn points_only(w: usize, h: usize, points: &[MapPoint]) -> Result<MetricDepth, PointsError> {
+    let m = merge(points);
+    let depth: Vec<f64> = m.ld.iter().map(|l| l.exp()).collect();
+    let tri = triangulate(&m.x, &m.y)?;
+    let mut out = vec![0.0f64; w * h];
+    let mut filled = vec![false; w * h];
+    rasterize(&tri, &depth, w, h, &mut out, &mut filled);
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if !filled[i] {
+                let v = tri
+                    .nearest_neighbor(Point2::new(x as f64, y as f64))
+                    .expect("at least one vertex");
+                out[i] = depth[v.fix().index()];
+            }
+        }
+    }
+    Ok(MetricDepth {
+        map: to_map(w, h, out.into_iter().map(|v| v as f32)),
+        used: points.len(),
+        rejected: 0,
+        prior_weight: 0.0,
+    })
+}
+
+fn to_map(w: usize, h: usize, values: impl Iterator<Item = f32>) -> DepthMap {
+    DepthMap::new(w as u32, h as u32, values.collect())
+}
+
+/// Bilinear sample of `map` at pixel coordinates (centres at integers), clamped to the edges.
+fn sample(map: &DepthMap, x: f64, y: f64) -> f64 {
+    let (w, h) = (map.width as usize, map.height as usize);
+    let x = x.clamp(0.0, (w - 1) as f64);
+    let y = y.clamp(0.0, (h - 1) as f64);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    let at = |xx: usize, yy: usize| f64::from(map.data[yy * w + xx]);
+    (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x1, y0))
+        + fy * ((1.0 - fx) * at(x0, y1) + fx * at(x1, y1))
+}
+
+fn global(relative: &DepthMap, points: &[MapPoint]) -> Result<MetricDepth, PointsError> {
+    let (mut sp, mut st, mut spp, mut spt) = (0.0, 0.0, 0.0, 0.0);
+    let n = points.len() as f64;
+    let mut dmax: f64 = 0.0;
+    for q in points {
+        let p = sample(relative, q.x, q.y);
+        let t = 1.0 / q.depth;
+        sp += p;
+        st += t;
+        spp += p * p;
+        spt += p * t;
+        dmax = dmax.max(q.depth);
+    }
+    let det = n * spp - sp * sp;
+    if det.abs() <= 1e-12 * n * n || !det.is_finite() {
+        return Err(PointsError::TooFew(
+            "points_method global: the relative map is constant over the points, so no \
+             scale can be fitted"
+                .into(),
+        ));
+    }
+    let s = (n * spt - sp * st) / det;
+    let t = (st - s * sp) / n;
+    let floor = 1.0 / (GLOBAL_CAP_FACTOR * dmax);
+    let map = relative
+        .data
+        .iter()
+        .map(|&p| (1.0 / (s * f64::from(p) + t).max(floor)) as f32);
+    Ok(MetricDepth {
+        map: to_map(relative.width as usize, relative.height as usize, map),
+        used: points.len(),
+        rejected: 0,
+        prior_weight: 0.0,
+    })
+}
+
+/// Neighbour lists (1- and 2-ring) of every vertex.
+fn rings(tri: &Tri, n: usize) -> Vec<Vec<usize>> {
+    let one: Vec<Vec<usize>> = (0..n)
+        .map(|i| {
+            let v = tri.vertex(spade::handles::FixedVertexHandle::from_index(i));
+            v.out_edges().map(|e| e.to().fix().index()).collect()
+        })
+        .collect();
+    (0..n)
+        .map(|i| {
+            let mut r: Vec<usize> = one[i].clone();
+            for &j in &one[i] {
+                r.extend(one[j].iter().copied().filter(|&k| k != i));
+            }
+            r.sort_unstable();
+            r.dedup();
+            r
+        })
+        .collect()
+}
+
+/// Weighted least-squares plane `v ≈ c0 + c1·dx + c2·dy` around (0, 0) with `ridge` added to
+/// the slopes' normal equations; None when singular. Coordinates are in the neighbourhood scale.
+fn plane_fit(dx: &[f64], dy: &[f64], v: &[f64], wt: &[f64], ridge: f64) -> Option<[f64; 3]> {
+    let mut a = [[0.0f64; 3]; 3];
+    let mut b = [0.0f64; 3];
+    let mut sw = 0.0;
+    for (((&x, &y), &val), &wi) in dx.iter().zip(dy).zip(v).zip(wt) {
+        let row = [1.0, x, y];
+        for (ar, (br, &rr)) in a.iter_mut().zip(b.iter_mut().zip(&row)) {
+            for (acell, &rc) in ar.iter_mut().zip(&row) {
+                *acell += wi * rr * rc;
+            }
+            *br += wi * rr * val;
+        }
+        sw += wi;
+    }
+    a[0][0] += 1e-9 * sw;
+    a[1][1] += ridge;
+    a[2][2] += ridge;
+    solve3(a, b)
+}
+
+/// The plane's value at (0, 0), or the weighted mean when the fit is singular.
+fn plane_at(dx: &[f64], dy: &[f64], v: &[f64], wt: &[f64], ridge: f64) -> f64 {
+    plane_fit(dx, dy, v, wt, ridge).map_or_else(
+        || {
+            let sw: f64 = wt.iter().sum();
+            v.iter().zip(wt).map(|(a, b)| a * b).sum::<f64>() / sw.max(1e-300)
+        },
+        |c| c[0],
+    )
+}
+
+fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&a);
+    if d.abs() <= 1e-300 || !d.is_finite() {
+        return None;
+    }
+    let mut out = [0.0; 3];
+    for (k, o) in out.iter_mut().enumerate() {
+        let mut m = a;
+        for (mr, &br) in m.iter_mut().zip(&b) {
+            mr[k] = br;
+        }
+        *o = det(&m) / d;
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_unstable_by(|a, b| a.partial_cmp(b).expect("finite"));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Leave-one-out prediction of `v[i]` from its nearest kept ring neighbours: a Huber-weighted
+/// plane fit. Returns the prediction and the neighbours used (None with fewer than 3).
+fn predict_loo(
+    i: usize,
+    m: &Merged,
+    v: &[f64],
+    ring: &[usize],
+    keep: &[bool],
+    scale: f64,
+    nb: &mut Vec<(f64, usize)>,
+) -> Option<f64> {
+    nb.clear();
+    nb.extend(ring.iter().filter(|&&j| keep[j]).map(|&j| {
+        let (dx, dy) = (m.x[j] - m.x[i], m.y[j] - m.y[i]);
+        ((dx * dx + dy * dy).sqrt(), j)
+    }));
+    if nb.len() < 3 {
+        return None;
+    }
+    nb.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
+    nb.truncate(NEIGHBOURS);
+    let k = nb.len();
+    let dx: Vec<f64> = nb.iter().map(|&(_, j)| (m.x[j] - m.x[i]) / scale).collect();
+    let dy: Vec<f64> = nb.iter().map(|&(_, j)| (m.y[j] - m.y[i]) / scale).collect();
+    let vv: Vec<f64> = nb.iter().map(|&(_, j)| v[j]).collect();
+    let base: Vec<f64> = nb
+        .iter()
+        .map(|&(d, _)| 1.0 / (d / scale + LOO_OFFSET).powi(2))
+        .collect();
+    // IRLS with Huber weights, starting from the median (a flat plane).
+    let mut c = [median(&mut vv.clone()), 0.0, 0.0];
+    let mut wt = base.clone();
+    let mut r = vec![0.0; k];
+    for _ in 0..3 {
+        for (t, rt) in r.iter_mut().enumerate() {
+            *rt = vv[t] - (c[0] + c[1] * dx[t] + c[2] * dy[t]);
+        }
+        let s = 1.4826 * median(&mut r.iter().map(|x| x.abs()).collect::<Vec<_>>()) + 0.02;
+        for ((wt_t, &bt), &rt) in wt.iter_mut().zip(&base).zip(&r) {
+            *wt_t = bt * (2.0 * s / rt.abs().max(1e-12)).min(1.0);
+        }
+        let sw: f64 = wt.iter().sum();
+        match plane_fit(&dx, &dy, &vv, &wt, LOO_RIDGE * sw) {
+            Some(next) => c = next,
+            None => break,
+        }
+    }
+    Some(c[0])
+}
+
+fn robust(
+    relative: &DepthMap,
+    guide: &DepthMap,
+    points: &[MapPoint],
+) -> Result<MetricDepth, PointsError> {
+    let (w, h) = (relative.width as usize, relative.height as usize);
+    let m = merge(points);
+    let n = m.x.len();
+    if n < PointsMethod::Robust.min_points() {
+        return Err(PointsError::TooFew(format!(
+            "points_method robust needs at least 3 points at distinct positions, got {n}"
+        )));
+    }
+    let diag = ((w * w + h * h) as f64).sqrt();
+    let scale = SCALE_OF_DIAG * diag;
+    let q: Vec<f64> = (0..n)
+        .map(|i| -sample(relative, m.x[i], m.y[i]).max(REL_FLOOR).ln())
+        .collect();
+    let tri = triangulate(&m.x, &m.y)?;
+    let ring = rings(&tri, n);
+    let mut nb = Vec::new();
+    let all = vec![true; n];
+
+    // The prior weight by leave-one-out over all points (median error: outliers do not vote).
+    let mut best = (f64::INFINITY, 0.0);
+    for &b in &PRIOR_WEIGHTS {
+        let v: Vec<f64> = (0..n).map(|i| m.ld[i] - b * q[i]).collect();
+        let mut errs: Vec<f64> = (0..n)
+            .filter_map(|i| {
+                predict_loo(i, &m, &v, &ring[i], &all, scale, &mut nb).map(|p| (v[i] - p).abs())
+            })
+            .collect();
+        if errs.is_empty() {
+            break;
+        }
+        let e = median(&mut errs);
+        if e < best.0 - 1e-12 {
+            best = (e, b);
+        }
+    }
+    let b = best.1;
+
+    // Rejection works on the input points, not the merged vertices: two readings at one
+    // pixel that disagree are judged one by one against the neighbours. A vertex's value is
+    // the mean of its kept readings.
+    let lin: Vec<f64> = points.iter().map(|p| p.depth.ln()).collect();
+    let mut keep_in = vec![true; points.len()];
+    let vertex_values = |keep_in: &[bool]| -> (Vec<f64>, Vec<bool>) {
+        let mut sum = vec![0.0f64; n];
+        let mut cnt = vec![0usize; n];
+        for (i, &k) in m.of_input.iter().enumerate() {
+            if keep_in[i] {
+                sum[k] += lin[i];
+                cnt[k] += 1;
+            }
+        }
+        let v = (0..n)
+            .map(|k| {
+                if cnt[k] > 0 {
+                    sum[k] / cnt[k] as f64 - b * q[k]
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
+        (v, cnt.iter().map(|&c| c > 0).collect())
+    };
+    let (mut v, mut keep) = vertex_values(&keep_in);
+
+    if n >= REJECT_MIN_POINTS {
+        for _ in 0..REJECT_ROUNDS {
+            let pred: Vec<f64> = (0..n)
+                .map(|k| {
+                    predict_loo(k, &m, &v, &ring[k], &keep, scale, &mut nb).unwrap_or(f64::NAN)
+                })
+                .collect();
+            let own = |i: usize| lin[i] - b * q[m.of_input[i]];
+            let resid: Vec<f64> = (0..points.len())
+                .map(|i| own(i) - pred[m.of_input[i]])
+                .collect();
+            let mut kept_r: Vec<f64> = (0..points.len())
+                .filter(|&i| keep_in[i] && resid[i].is_finite())
+                .map(|i| resid[i])
+                .collect();
+            if kept_r.len() < 3 {
+                break;
+            }
+            let med = median(&mut kept_r);
+            let mut dev: Vec<f64> = kept_r.iter().map(|r| (r - med).abs()).collect();
+            let tau = (REJECT_SIGMAS * 1.4826 * median(&mut dev)).max(REJECT_FLOOR);
+            let next: Vec<bool> = (0..points.len())
+                .map(|i| {
+                    if !resid[i].is_finite() || resid[i].abs() <= tau {
+                        return true;
+                    }
+                    let vi = own(i);
+                    let support = ring[m.of_input[i]]
+                        .iter()
+                        .filter(|&&j| keep[j] && (v[j] - vi).abs() <= tau)
+                        .count();
+                    support >= REJECT_SUPPORT
+                })
+                .collect();
+            let (nv, nkeep) = vertex_values(&next);
+            if nkeep.iter().filter(|&&k| k).count() < PointsMethod::Robust.min_points() {
+                break;
+            }
+            if next == keep_in {
+                break;
+            }
+            keep_in = next;
+            v = nv;
+            keep = nkeep;
+        }
+    }
+
+    // Densify the kept residuals.
+    let idx: Vec<usize> = (0..n).filter(|&i| keep[i]).collect();
+    let kx: Vec<f64> = idx.iter().map(|&i| m.x[i]).collect();
+    let ky: Vec<f64> = idx.iter().map(|&i| m.y[i]).collect();
+    let kv: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
+    let ktri = triangulate(&kx, &ky)?;
+    let mut field = vec![0.0f64; w * h];
+    let mut filled = vec![false; w * h];
+    rasterize(&ktri, &kv, w, h, &mut field, &mut filled);
+    extrapolate(&ktri, &kx, &ky, &kv, w, h, scale, &mut field, &filled);
+
+    // ℓ = v + b·q with q = −ln max(p, REL_FLOOR).
+    let log_map = DepthMap::new(
+        w as u32,
+        h as u32,
+        field
+            .iter()
+            .zip(&relative.data)
+            .map(|(&f, &p)| (f - b * f64::from(p).max(REL_FLOOR).ln()) as f32)
+            .collect(),
+    );
+    let log_map = guided_filter(
+        guide,
+        &log_map,
+        GuidedParams {
+            radius: EDGE_RADIUS,
+            eps: EDGE_EPS,
+        },
+    )
+    .map_err(|e| PointsError::BadParameter(e.to_string()))?;
+    let rejected = keep_in.iter().filter(|&&k| !k).count();
+    Ok(MetricDepth {
+        map: to_map(w, h, log_map.data.iter().map(|&l| l.exp())),
+        used: points.len() - rejected,
+        rejected,
+        prior_weight: b,
+    })
+}
+
+/// Outside the hull: plane fits of the [`EXTRAP_K`] nearest points on a coarse grid,
+/// bilinearly interpolated to the unfilled pixels.
+#[allow(clippy::too_many_arguments)]
+fn extrapolate(
+    tri: &Tri,
+    xs: &[f64],
+    ys: &[f64],
+    vs: &[f64],
+    w: usize,
+    h: usize,
+    scale: f64,
+    field: &mut [f64],
+    filled: &[bool],
+) {
+    let step = EXTRAP_STEP;
+    let (gw, gh) = ((w - 1).div_ceil(step) + 1, (h - 1).div_ceil(step) + 1);
+    // Which grid cells hold an unfilled pixel.
+    let mut need = vec![false; gw * gh];
+    let mut any = false;
+    for y in 0..h {
+        for x in 0..w {
+            if !filled[y * w + x] {
+                let (cx, cy) = (x / step, y / step);
+                for (ox, oy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    need[(cy + oy).min(gh - 1) * gw + (cx + ox).min(gw - 1)] = true;
+                }
+                any = true;
+            }
+        }
+    }
+    if !any {
+        return;
+    }
+    let n = xs.len();
+    let one: Vec<Vec<usize>> = (0..n)
+        .map(|i| {
+            let v = tri.vertex(spade::handles::FixedVertexHandle::from_index(i));
+            v.out_edges().map(|e| e.to().fix().index()).collect()
+        })
+        .collect();
+    let mut grid = vec![0.0f64; gw * gh];
+    let mut seen = vec![usize::MAX; n];
+    let mut cand: Vec<usize> = Vec::new();
+    let offset = EXTRAP_OFFSET * scale;
+    for gy in 0..gh {
+        for gx in 0..gw {
+            let gi = gy * gw + gx;
+            if !need[gi] {
+                continue;
+            }
+            let (px, py) = ((gx * step) as f64, (gy * step) as f64);
+            let start = tri
+                .nearest_neighbor(Point2::new(px, py))
+                .expect("a vertex")
+                .fix()
+                .index();
+            // Breadth-first over the triangulation until enough candidates (3 rings at most).
+            cand.clear();
+            cand.push(start);
+            seen[start] = gi;
+            let mut frontier = 0;
+            for _ in 0..3 {
+                let end = cand.len();
+                for c in frontier..end {
+                    for &j in &one[cand[c]] {
+                        if seen[j] != gi {
+                            seen[j] = gi;
+                            cand.push(j);
+                        }
+                    }
+                }
+                frontier = end;
+                if cand.len() >= 2 * EXTRAP_K {
+                    break;
+                }
+            }
+            let mut by_d: Vec<(f64, usize)> = cand
+                .iter()
+                .map(|&j| (((xs[j] - px).powi(2) + (ys[j] - py).powi(2)).sqrt(), j))
+                .collect();
+            by_d.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
+            by_d.truncate(EXTRAP_K);
+            let dx: Vec<f64> = by_d.iter().map(|&(_, j)| (xs[j] - px) / scale).collect();
+            let dy: Vec<f64> = by_d.iter().map(|&(_, j)| (ys[j] - py) / scale).collect();
+            let vv: Vec<f64> = by_d.iter().map(|&(_, j)| vs[j]).collect();
+            let wt: Vec<f64> = by_d
+                .iter()
+                .map(|&(d, _)| 1.0 / ((d + offset) / scale).powi(2))
+                .collect();
+            let lo = vv.iter().copied().fold(f64::INFINITY, f64::min) - EXTRAP_MARGIN;
+            let hi = vv.iter().copied().fold(f64::NEG_INFINITY, f64::max) + EXTRAP_MARGIN;
+            grid[gi] = plane_at(&dx, &dy, &vv, &wt, EXTRAP_RIDGE).clamp(lo, hi);
+        }
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if filled[i] {
+                continue;
+            }
+            let (cx, cy) = (x / step, y / step);
+            let (fx, fy) = (
+                (x - cx * step) as f64 / step as f64,
+                (y - cy * step) as f64 / step as f64,
+            );
+            let (cx1, cy1) = ((cx + 1).min(gw - 1), (cy + 1).min(gh - 1));
+            let g = |a: usize, b: usize| grid[b * gw + a];
+            field[i] = (1.0 - fy) * ((1.0 - fx) * g(cx, cy) + fx * g(cx1, cy))
+                + fy * ((1.0 - fx) * g(cx, cy1) + fx * g(cx1, cy1));
+        }
+    }
+}
