@@ -100,7 +100,7 @@ pub struct EvaluationResult {
     /// With `points`: `{method, used, rejected, dropped: {non_finite, non_positive, out_of_frame}, prior_weight}`.
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
-    pub points: Option<crate::pipeline::PointsReport>,
+    pub points: Option<Box<crate::pipeline::PointsReport>>,
 }
 
 /// `/evaluate` with `compare`.
@@ -375,7 +375,7 @@ pub async fn evaluate(
             method: Some(method.name().to_owned()),
             model: Some(p.info.model),
             evaluation,
-            points: report,
+            points: report.map(Box::new),
         });
     }
     if compare {

@@ -144,6 +144,15 @@ async fn json_points_and_evaluate_score_the_metric_map() {
     s.stop().await;
 }
 
+/// What is wrong, the query, the body, the expected status and a word of the detail.
+type Case = (
+    &'static str,
+    Vec<(&'static str, &'static str)>,
+    Form,
+    u16,
+    &'static str,
+);
+
 #[tokio::test]
 async fn malformed_points_are_problems_and_the_server_keeps_serving() {
     let s = Server::start(&[]).await;
@@ -156,7 +165,7 @@ async fn malformed_points_are_problems_and_the_server_keeps_serving() {
     };
     let csv = |text: &str| form(Some(("text/csv", text.as_bytes().to_vec())));
 
-    let cases: Vec<(&str, Vec<(&str, &str)>, Form, u16, &str)> = vec![
+    let cases: Vec<Case> = vec![
         ("empty file", vec![], csv(""), 400, "empty"),
         (
             "wrong header",
