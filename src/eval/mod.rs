@@ -9,6 +9,7 @@
 pub mod align;
 pub mod dataset;
 pub mod metrics;
+pub mod points;
 pub mod quality;
 pub mod quality_dataset;
 pub mod resize;

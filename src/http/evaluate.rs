@@ -58,6 +58,11 @@ pub struct EvaluateQuery {
     /// Depth per count of an integer uploaded prediction; not needed for aquadepth's own png16 outputs, which state it
     /// (a value that contradicts the file's is a 422).
     pub pred_scale: Option<f64>,
+    /// With `image` and `points`: the frame `WIDTHxHEIGHT` of the points' coordinates (default: the image's pixels).
+    pub points_frame: Option<String>,
+    /// With `image` and `points`: `robust` (default), `global` or `points-only`; the metric map is scored (`align=auto` = none).
+    #[param(value_type = Option<super::depth::PointsMethodName>)]
+    pub points_method: Option<String>,
 }
 
 /// The scores of one prediction.
@@ -76,6 +81,10 @@ pub struct EvaluationResult {
     #[serde(flatten)]
     #[schema(value_type = Object)]
     pub evaluation: Evaluation,
+    /// With `points`: `{method, used, rejected, dropped: {non_finite, non_positive, out_of_frame}, prior_weight}`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub points: Option<Box<crate::pipeline::PointsReport>>,
 }
 
 /// `/evaluate` with `compare`.
@@ -225,12 +234,14 @@ fn decode_all(
         after `enhance`, or once per method of `compare`); optional `mask` (8-bit, non-zero = valid; must have the ground truth's \
         size, else 422). A prediction of another size is resized bilinearly to the ground truth (reported in `resized`). \
         Ground truth with no valid pixel, or a degenerate alignment fit, is a 422. \
+        With `image` and `points` (as `/depth`), the service makes the metric map with `points_method` and scores it \
+        in metres (`align=auto` is then `none`); the result adds `points` (used, rejected, dropped). \
         With `kind=enhance` it scores enhancement instead: parts `image` and optional `reference` (same size, else 422); \
         each method of `compare` (or `enhance`; default `none`, the upload as it is) is applied and scored with PSNR and SSIM \
         against the reference (when sent), UIQM and UCIQE; the answer is an `EnhanceQuality` object.",
     params(EvaluateQuery),
     request_body(
-        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`",
+        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`, optional `points` (with `image`)",
         content((super::openapi::EvaluateForm = "multipart/form-data"))
     ),
     responses(
@@ -266,7 +277,23 @@ pub async fn evaluate(
     }
     let (opts, stated) = options_of(&q)?;
     require_multipart(req.headers())?;
-    let parts = multipart_parts(req, &["ground_truth", "prediction", "image", "mask"]).await?;
+    super::depth::points_params(q.points_frame.as_deref(), q.points_method.as_deref())?;
+    let mut parts = multipart_parts(
+        req,
+        &["ground_truth", "prediction", "image", "mask", "points"],
+    )
+    .await?;
+    let points_bytes = parts.remove("points");
+    if points_bytes.is_some() && !parts.contains_key("image") {
+        return Err(ApiError::bad_parameter(
+            "a 'points' part needs an 'image' part (the service makes the metric map from both)",
+        ));
+    }
+    let points = super::depth::points_of(
+        q.points_frame.as_deref(),
+        q.points_method.as_deref(),
+        points_bytes.as_deref(),
+    )?;
     if !parts.contains_key("ground_truth") {
         return Err(ApiError::bad_parameter(
             "the multipart body has no 'ground_truth' part",
@@ -330,6 +357,7 @@ pub async fn evaluate(
             method: None,
             model: None,
             evaluation,
+            points: None,
         })));
     }
 
@@ -347,7 +375,18 @@ pub async fn evaluate(
             size: OutputSize::Input,
             ..DepthOptions::default()
         };
-        let p = services.predict_image(image.clone(), &depth_opts).await?;
+        let (p, report) = match &points {
+            Some(pts) => {
+                let (p, r) = services
+                    .predict_metric_image(image.clone(), &depth_opts, pts)
+                    .await?;
+                (p, Some(r))
+            }
+            None => (
+                services.predict_image(image.clone(), &depth_opts).await?,
+                None,
+            ),
+        };
         let convention: Convention = p.info.convention;
         model_name = p.info.model.clone();
         let opts = EvalOptions {
@@ -365,6 +404,7 @@ pub async fn evaluate(
             method: Some(method.name().to_owned()),
             model: Some(p.info.model),
             evaluation,
+            points: report.map(Box::new),
         });
     }
     if compare {

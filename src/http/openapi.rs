@@ -48,6 +48,9 @@ pub struct EvaluateForm {
     /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
     #[schema(value_type = Option<String>, format = Binary)]
     mask: Option<Vec<u8>>,
+    /// With `image`: range points (as `/depth`'s `points`); the metric map is then scored.
+    #[schema(value_type = Option<String>, format = Binary)]
+    points: Option<Vec<u8>>,
 }
 
 /// Name of the bearer security scheme.
@@ -84,6 +87,7 @@ pub const SECURITY_SCHEME: &str = "bearer";
         crate::pipeline::OutputSize,
         crate::eval::Align,
         crate::depth::Convention,
+        super::depth::PointsMethodName,
         super::evaluate_enhance::KindName,
         super::evaluate_enhance::EnhanceQuality,
     )),
