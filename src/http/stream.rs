@@ -80,14 +80,14 @@ pub struct StreamQuery {
     /// enhance: compensate the blue channel too (default true).
     pub compensate_blue: Option<bool>,
     /// depth: refinement (`guided` default, `none`).
-    #[param(value_type = Option<super::depth::RefineName>)]
+    #[param(value_type = Option<crate::pipeline::Refine>)]
     pub refine: Option<String>,
     /// depth: guided-filter radius (default 4).
     pub gf_radius: Option<u32>,
     /// depth: guided-filter ε (default 0.01).
     pub gf_eps: Option<f32>,
     /// depth: `input` (default) or `model`.
-    #[param(value_type = Option<super::depth::SizeName>)]
+    #[param(value_type = Option<crate::pipeline::OutputSize>)]
     pub size: Option<String>,
     /// Output encoding: depth `png16` (default), `exr`, `npy`, `colormap`; enhance `png` (default), `jpeg`.
     pub format: Option<String>,
