@@ -950,11 +950,11 @@ impl Services {
         } = p;
         timings.decode = decoded.decode;
         timings.queue += decoded.queue;
-        let range_max = info.range_max;
+        let meta = info.meta();
         let ((bytes, encode), queue) = self
             .on_cpu(move || {
                 let t = Instant::now();
-                let bytes = codec::encode_depth(&map, format, range_max)?;
+                let bytes = codec::encode_depth(&map, format, &meta)?;
                 Ok((bytes, t.elapsed()))
             })
             .await?;

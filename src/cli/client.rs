@@ -624,6 +624,7 @@ fn depth_query(d: &DepthFlags, format: Option<String>) -> DepthQuery {
         gf_eps: d.gf_eps,
         format,
         size: d.size.clone(),
+        ..DepthQuery::default()
     }
 }
 
@@ -649,6 +650,7 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
         compare: c.compare,
         gt_scale: c.gt_scale,
         pred_scale: c.pred_scale,
+        ..EvaluateQuery::default()
     };
     let exts = if c.prediction {
         DEPTH_EXTENSIONS

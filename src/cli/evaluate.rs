@@ -513,8 +513,9 @@ fn run_points_dataset(
             codec::decode_rgb8(&read(images, &p.image)?, &limits)
                 .map_err(|e| format!("image {}: {e}", p.image))?,
         );
-        let gt = codec::decode_depth(&read(&args.gt, &p.gt)?, args.gt_scale, &limits)
-            .map_err(|e| format!("ground truth {}: {e}", p.gt))?;
+        let gt = codec::read_depth(&read(&args.gt, &p.gt)?, &gt_options(args), &limits)
+            .map_err(|e| format!("ground truth {}: {e}", p.gt))?
+            .map;
         // One relative prediction, then each method on it.
         let relative = handle
             .block_on(services.predict_image(img.clone(), &depth_opts))

@@ -146,6 +146,7 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                 gf_eps: q.gf_eps,
                 format: q.format.clone(),
                 size: q.size.clone(),
+                ..DepthQuery::default()
             };
             let opts = options_of(&dq)?;
             let format = depth_format(dq.format.as_deref(), headers)?;
