@@ -3,8 +3,11 @@
 # starts `aquadepth serve` on a free loopback port with API keys required, lets schemathesis
 # generate requests for every operation from /openapi.json (bounded: a fixed number of
 # examples per operation and a fixed seed, so a run is reproducible), and fails on any
-# finding — a 5xx, a response that breaks the document, a schema-valid request the server
-# refuses, or a schema-invalid one it accepts.
+# finding — a 5xx, a response that breaks the document (status, content type, headers, body
+# schema), or a schema-invalid request the server accepts. Not checked: that every
+# schema-valid request is accepted (schemathesis's positive_data_acceptance), because what
+# makes an upload valid is its content — a decodable image, a ground truth with a stated unit,
+# a points CSV with its header — which no JSON Schema states; docs/http.md says more.
 #
 # Usage: scripts/schemathesis.sh [BINARY]   (default: target/debug/aquadepth, built by the suite)
 # Environment: ST_MAX_EXAMPLES (default 40), ST_SEED (default 1).
@@ -60,6 +63,7 @@ SCHEMATHESIS_HOOKS=schemathesis_hooks PYTHONPATH="scripts${PYTHONPATH:+:$PYTHONP
     --exclude-path /stream \
     --header "Authorization: Bearer $key" \
     --checks all \
+    --exclude-checks positive_data_acceptance \
     --max-examples "${ST_MAX_EXAMPLES:-40}" \
     --seed "${ST_SEED:-1}" \
     --workers 1 \

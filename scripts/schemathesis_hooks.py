@@ -23,17 +23,51 @@ def _parts(case):
     return set(body) if isinstance(body, dict) else set()
 
 
-@schemathesis.hook
-def filter_case(context, case):
-    if not _positive(case) or case.operation.path != "/evaluate":
-        return True
-    query = case.query or {}
-    parts = _parts(case)
-    # max_depth must exceed min_depth (both are "> 0" on their own).
-    if "max_depth" in query and query["max_depth"] <= query.get("min_depth", DEFAULT_MIN_DEPTH):
+DEPTH_ONLY = ("align", "min_depth", "max_depth", "pred_convention", "model", "gt_scale", "pred_scale")
+POINTS_QUERY = ("points_frame", "points_method")
+
+
+def _compare_repeats(query):
+    names = [n.strip(" \t\n\f\r") for n in str(query.get("compare", "")).split(",")]
+    names = [n for n in names if n]
+    return len(names) != len(set(names))
+
+
+def _evaluate_ok(query, parts):
+    # A method may appear once in `compare` (a pattern cannot forbid repeats).
+    if _compare_repeats(query):
         return False
+    if query.get("kind") == "enhance":
+        # The enhancement shape ({image, reference?}) and no depth-only parameter.
+        return "ground_truth" not in parts and not any(k in query for k in DEPTH_ONLY + POINTS_QUERY)
+    if "ground_truth" not in parts:
+        return False
+    # max_depth must exceed min_depth (each is only "> 0" on its own).
+    if "max_depth" in query:
+        try:
+            if float(query["max_depth"]) <= float(query.get("min_depth", DEFAULT_MIN_DEPTH)):
+                return False
+        except (TypeError, ValueError):
+            pass
     # model, enhance and compare choose how the service predicts from `image`; with an
     # uploaded `prediction` there is nothing to predict.
     if "prediction" in parts and any(k in query for k in ("model", "enhance", "compare")):
         return False
+    # points_frame and points_method describe a `points` part.
+    if "points" not in parts and any(k in query for k in POINTS_QUERY):
+        return False
+    return True
+
+
+@schemathesis.hook
+def filter_case(context, case):
+    if not _positive(case):
+        return True
+    query = case.query or {}
+    parts = _parts(case)
+    if case.operation.path == "/evaluate":
+        return _evaluate_ok(query, parts)
+    if case.operation.path == "/depth":
+        # points_frame and points_method describe a `points` part of a multipart body.
+        return "points" in parts or not any(k in query for k in POINTS_QUERY)
     return True

@@ -74,15 +74,20 @@ impl FromStr for Frame {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let bad = || {
             PointsError::BadParameter(format!(
-                "points_frame must be WIDTHxHEIGHT with both > 0 (e.g. 320x240), got '{s}'"
+                "points_frame must be WIDTHxHEIGHT, each 1 to 9999 (e.g. 320x240), got '{s}'"
             ))
         };
-        let (w, h) = s.trim().split_once(['x', 'X', '×']).ok_or_else(bad)?;
-        let width: u32 = w.trim().parse().map_err(|_| bad())?;
-        let height: u32 = h.trim().parse().map_err(|_| bad())?;
-        if width == 0 || height == 0 {
+        // Exactly `FRAME_PATTERN`: 1–4 digits without a leading zero on each side.
+        let dim = |t: &str| -> Option<u32> {
+            let ok = (1..=4).contains(&t.len())
+                && t.bytes().all(|b| b.is_ascii_digit())
+                && !t.starts_with('0');
+            ok.then(|| t.parse().ok()).flatten()
+        };
+        let (w, h) = s.split_once(['x', 'X', '×']).ok_or_else(bad)?;
+        let (Some(width), Some(height)) = (dim(w), dim(h)) else {
             return Err(bad());
-        }
+        };
         Ok(Frame { width, height })
     }
 }
@@ -352,6 +357,18 @@ mod tests {
         );
         assert!("320".parse::<Frame>().is_err());
         assert!("0x240".parse::<Frame>().is_err());
+        // Exactly the OpenAPI pattern: no spaces, signs, leading zeros or more than 4 digits.
+        for bad in [
+            " 320x240",
+            "+320x240",
+            "0320x240",
+            "10000x240",
+            "320x",
+            "320x240 ",
+        ] {
+            assert!(bad.parse::<Frame>().is_err(), "{bad:?}");
+        }
+        assert_eq!("9999×1".parse::<Frame>().unwrap().width, 9999);
         assert!("axb".parse::<Frame>().is_err());
     }
 

@@ -53,7 +53,7 @@ pub struct DepthQuery {
     #[param(value_type = Option<OutputSize>)]
     pub size: Option<String>,
     /// With a `points` part: the frame `WIDTHxHEIGHT` the points' row/column are in (default: the uploaded image's pixels).
-    #[param(example = "320x240")]
+    #[param(pattern = "^[1-9][0-9]{0,3}[xX×][1-9][0-9]{0,3}$")]
     pub points_frame: Option<String>,
     /// With a `points` part: `robust` (default), `global` or `points-only`.
     #[param(value_type = Option<PointsMethodName>)]
@@ -61,7 +61,8 @@ pub struct DepthQuery {
 }
 
 /// multipart/form-data upload of `/depth`.
-#[derive(utoipa::ToSchema)]
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct DepthForm {
     /// The image (PNG, JPEG, TIFF or WebP).
@@ -211,7 +212,6 @@ pub fn response_headers(out: &DepthResponse) -> HeaderMap {
             (super::openapi::Binary = "image/jpeg"),
             (super::openapi::Binary = "image/tiff"),
             (super::openapi::Binary = "image/webp"),
-            (super::openapi::Binary = "application/octet-stream"),
             (DepthForm = "multipart/form-data"),
         )
     ),

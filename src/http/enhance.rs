@@ -115,7 +115,6 @@ pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
             (super::openapi::Binary = "image/jpeg"),
             (super::openapi::Binary = "image/tiff"),
             (super::openapi::Binary = "image/webp"),
-            (super::openapi::Binary = "application/octet-stream"),
             (super::openapi::ImageForm = "multipart/form-data"),
         )
     ),

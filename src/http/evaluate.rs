@@ -50,7 +50,10 @@ pub struct EvaluateQuery {
     #[param(value_type = Option<Method>)]
     pub enhance: Option<String>,
     /// With `image`: comma-separated enhancement methods, one result per method (e.g. `none,ghe,unsharp,fusion`).
-    #[param(example = "none,ghe,unsharp,fusion")]
+    #[param(
+        example = "none,ghe,unsharp,fusion",
+        pattern = r"^([ \t\n\f\r]*,)*[ \t\n\f\r]*(none|compensate|whitebalance|ghe|unsharp|fusion|ancuti)[ \t\n\f\r]*(,[ \t\n\f\r]*((none|compensate|whitebalance|ghe|unsharp|fusion|ancuti)[ \t\n\f\r]*)?)*$"
+    )]
     pub compare: Option<String>,
     /// Metres per count of integer (8/16-bit PNG, TIFF, .npy) ground truth: 0.001 for millimetres, 1/256 for KITTI-style
     /// files. Required for such files unless they carry aquadepth's own metadata (422 naming it otherwise).
@@ -59,6 +62,7 @@ pub struct EvaluateQuery {
     /// (a value that contradicts the file's is a 422).
     pub pred_scale: Option<f64>,
     /// With `image` and `points`: the frame `WIDTHxHEIGHT` of the points' coordinates (default: the image's pixels).
+    #[param(pattern = "^[1-9][0-9]{0,3}[xX×][1-9][0-9]{0,3}$")]
     pub points_frame: Option<String>,
     /// With `image` and `points`: `robust` (default), `global` or `points-only`; the metric map is scored (`align=auto` = none).
     #[param(value_type = Option<super::depth::PointsMethodName>)]
@@ -149,7 +153,12 @@ fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, Stated), ApiError> {
 
 pub(super) fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
     let mut out = Vec::new();
-    for name in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+    // ASCII whitespace only, so that the OpenAPI pattern of `compare` says exactly what passes.
+    for name in list
+        .split(',')
+        .map(|s| s.trim_matches(|c: char| c.is_ascii_whitespace()))
+        .filter(|s| !s.is_empty())
+    {
         let m = name.parse::<Method>().map_err(Error::from)?;
         if out.contains(&m) {
             return Err(ApiError::bad_parameter(format!(

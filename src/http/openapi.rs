@@ -8,6 +8,7 @@
 
 use utoipa::openapi::header::HeaderBuilder;
 use utoipa::openapi::response::ResponseBuilder;
+use utoipa::openapi::schema::{AnyOf, Schema};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityRequirement, SecurityScheme};
 use utoipa::openapi::{ContentBuilder, ObjectBuilder, OpenApi as OpenApiDoc, Ref, RefOr, Type};
 use utoipa::{Modify, OpenApi};
@@ -21,7 +22,8 @@ use super::problem::{PROBLEM_JSON, Problem};
 pub struct Binary(Vec<u8>);
 
 /// multipart/form-data upload of `/enhance` and `/depth`.
-#[derive(utoipa::ToSchema)]
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct ImageForm {
     /// The image (PNG, JPEG, TIFF or WebP).
@@ -29,28 +31,65 @@ pub struct ImageForm {
     image: Vec<u8>,
 }
 
-/// multipart/form-data upload of `/evaluate`.
-#[derive(utoipa::ToSchema)]
+/// multipart/form-data upload of `/evaluate`: one of three shapes, each with only the
+/// parts it may carry (another part is a 400). Which shape fits is also tied to the query:
+/// the enhancement shape needs `kind=enhance`, the other two `kind=depth` (the default).
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(untagged)]
 #[allow(dead_code)]
-pub struct EvaluateForm {
-    /// Ground truth (`kind=depth`, required there): 16-bit PNG (× `gt_scale`), 8-bit PNG (/255), float32 TIFF, OpenEXR or .npy.
+pub enum EvaluateForm {
+    Prediction(EvaluatePredictionForm),
+    Image(EvaluateImageForm),
+    Enhance(EvaluateEnhanceForm),
+}
+
+/// Score an uploaded depth file.
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+pub struct EvaluatePredictionForm {
+    /// Ground truth: float32 TIFF, OpenEXR, .npy, or an integer PNG/TIFF/.npy with `gt_scale`.
     #[schema(value_type = String, format = Binary)]
     ground_truth: Vec<u8>,
-    /// A depth file to score (same formats); give this or `image`.
-    #[schema(value_type = Option<String>, format = Binary)]
-    prediction: Option<Vec<u8>>,
-    /// A camera image; the service predicts its depth. Give this or `prediction`. With `kind=enhance`: the image to enhance and score.
-    #[schema(value_type = Option<String>, format = Binary)]
-    image: Option<Vec<u8>>,
-    /// `kind=enhance` only: the reference image (same size as `image`) for PSNR and SSIM.
-    #[schema(value_type = Option<String>, format = Binary)]
-    reference: Option<Vec<u8>>,
+    /// The depth file to score (the same formats; aquadepth's own outputs describe themselves).
+    #[schema(value_type = String, format = Binary)]
+    prediction: Vec<u8>,
     /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
     #[schema(value_type = Option<String>, format = Binary)]
     mask: Option<Vec<u8>>,
-    /// With `image`: range points (as `/depth`'s `points`); the metric map is then scored.
+}
+
+/// Predict the depth of a camera image (with `model`, `enhance` or `compare`), or make a
+/// metric map from it and `points`, and score it.
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+pub struct EvaluateImageForm {
+    /// Ground truth: float32 TIFF, OpenEXR, .npy, or an integer PNG/TIFF/.npy with `gt_scale`.
+    #[schema(value_type = String, format = Binary)]
+    ground_truth: Vec<u8>,
+    /// The camera image (PNG, JPEG, TIFF or WebP).
+    #[schema(value_type = String, format = Binary)]
+    image: Vec<u8>,
+    /// Validity mask (8-bit, non-zero = valid), the ground truth's size.
+    #[schema(value_type = Option<String>, format = Binary)]
+    mask: Option<Vec<u8>>,
+    /// Range points (as `/depth`'s `points`); the metric map is then scored.
     #[schema(value_type = Option<String>, format = Binary)]
     points: Option<Vec<u8>>,
+}
+
+/// `kind=enhance`: score enhancement of an image.
+#[derive(utoipa::ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+pub struct EvaluateEnhanceForm {
+    /// The image to enhance and score (PNG, JPEG, TIFF or WebP).
+    #[schema(value_type = String, format = Binary)]
+    image: Vec<u8>,
+    /// The reference image (same size as `image`) for PSNR and SSIM.
+    #[schema(value_type = Option<String>, format = Binary)]
+    reference: Option<Vec<u8>>,
 }
 
 /// Name of the bearer security scheme.
@@ -145,6 +184,17 @@ impl Modify for CommonResponses {
                 .build()
         };
         let components = doc.components.get_or_insert_with(Default::default);
+        // `/evaluate`'s three body shapes refuse each other's parts (additionalProperties:
+        // false), so at most one can match and `anyOf` says the same as `oneOf`; generators
+        // handle it without validating binary parts against the other branches.
+        if let Some(RefOr::T(Schema::OneOf(one))) = components.schemas.get_mut("EvaluateForm") {
+            let mut any = AnyOf::new();
+            any.items = std::mem::take(&mut one.items);
+            any.description = one.description.take();
+            components
+                .schemas
+                .insert("EvaluateForm".into(), RefOr::T(Schema::AnyOf(any)));
+        }
         components.security_schemes.insert(
             SECURITY_SCHEME.into(),
             SecurityScheme::Http(

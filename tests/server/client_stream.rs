@@ -1,5 +1,5 @@
-//! `client stream`: against today's server (no `/stream`: the 404 at the handshake falls
-//! back to sequential POSTs, latest frame wins on the client), and, through the library,
+//! `client stream`: against the real `/stream`, against a server without it (the 404 at the
+//! handshake falls back to sequential POSTs, latest frame wins on the client), and, through the library,
 //! against a small WebSocket server written here to the `/stream` protocol of issue 13
 //! (binary frames in; per answered frame a JSON text message then the binary output; a
 //! problem object with `frame` for a bad frame; latest frame wins; bearer auth).
@@ -19,8 +19,8 @@ use crate::http_support::{Server, png, scene};
 
 const BIN: &str = env!("CARGO_BIN_EXE_aquadepth");
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered() {
+/// Runs `client stream` over 8 frames against `s`; returns the summary and the output folder.
+async fn client_stream_run(s: &Server) -> (serde_json::Value, tempfile::TempDir, u32) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     std::fs::create_dir_all(d.join("frames")).unwrap();
@@ -32,7 +32,6 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
         )
         .unwrap();
     }
-    let s = Server::start(&["--workers", "1"]).await;
     let out = tokio::process::Command::new(BIN)
         .args([
             "client",
@@ -57,7 +56,6 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
     assert!(out.status.success(), "{stderr}");
     let sum: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
-    assert_eq!(sum["transport"], "http", "{sum}");
     assert_eq!(sum["sent"], n, "{sum}");
     let answered = sum["answered"].as_u64().unwrap();
     assert_eq!(
@@ -65,7 +63,7 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
         n as u64,
         "{sum}"
     );
-    assert!(answered >= 2, "{sum}");
+    assert!(answered >= 1, "{sum}");
     let last = d.join(format!("out/{:03}.png", n - 1));
     assert!(last.exists(), "the last frame is always answered");
     let written: Vec<_> = std::fs::read_dir(d.join("out"))
@@ -74,13 +72,12 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
         .filter(|e| e.path().extension().unwrap() == "png")
         .collect();
     assert_eq!(written.len() as u64, answered);
-    for e in written {
+    for e in &written {
         let img = image::open(e.path()).unwrap();
         assert_eq!(img.height(), 120);
         let side: serde_json::Value =
             serde_json::from_slice(&std::fs::read(format!("{}.json", e.path().display())).unwrap())
                 .unwrap();
-        assert_eq!(side["method"], "ghe", "{side}");
         let frame = side["frame"].as_u64().unwrap();
         assert_eq!(
             e.path().file_stem().unwrap().to_str().unwrap(),
@@ -88,6 +85,52 @@ async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered()
         );
         assert_eq!(img.width() as u64, 160 + frame);
     }
+    (sum, dir, n)
+}
+
+/// A server without `/stream` (its handshake answers 404): the client falls back to
+/// sequential POSTs, the newest frame winning on the client.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_a_stream_endpoint_frames_go_as_posts_and_the_last_is_answered() {
+    use axum::extract::Request as AxRequest;
+    use axum::middleware::Next;
+    use axum::response::IntoResponse;
+    let s = Server::start_with(&["--workers", "1"], |r| {
+        r.layer(axum::middleware::from_fn(
+            |req: AxRequest, next: Next| async move {
+                if req.uri().path() == "/stream" {
+                    axum::http::StatusCode::NOT_FOUND.into_response()
+                } else {
+                    next.run(req).await
+                }
+            },
+        ))
+    })
+    .await;
+    let (sum, dir, n) = client_stream_run(&s).await;
+    assert_eq!(sum["transport"], "http", "{sum}");
+    for i in 0..n {
+        let side = dir.path().join(format!("out/{i:03}.png.json"));
+        if side.exists() {
+            let side: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(side).unwrap()).unwrap();
+            assert_eq!(side["method"], "ghe", "{side}");
+        }
+    }
+}
+
+/// The real `/stream`: the client speaks the WebSocket protocol to it; every sidecar is the
+/// server's own frame message.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_the_real_stream_endpoint_the_last_frame_is_answered() {
+    let s = Server::start(&["--workers", "1"]).await;
+    let (sum, dir, n) = client_stream_run(&s).await;
+    assert_eq!(sum["transport"], "websocket", "{sum}");
+    let last = dir.path().join(format!("out/{:03}.png.json", n - 1));
+    let side: serde_json::Value = serde_json::from_slice(&std::fs::read(last).unwrap()).unwrap();
+    assert_eq!(side["frame"], n - 1, "{side}");
+    assert_eq!(side["headers"]["x-enhance-method"], "ghe", "{side}");
+    assert_eq!(side["content_type"], "image/png", "{side}");
 }
 
 /// The frame waiting (number, bytes) and how many were dropped since the last reply.
