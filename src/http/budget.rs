@@ -53,6 +53,16 @@ impl ByteBudget {
         self.held.load(Ordering::Acquire)
     }
 
+    /// Why `bytes` more do not fit now, for a 503's detail (`what`: "request", "frame").
+    pub fn refusal(&self, bytes: usize, what: &str) -> String {
+        format!(
+            "the server holds {} of its {}-byte budget for request bodies (--max-queued-bytes); \
+             this {bytes}-byte {what} does not fit now: retry shortly",
+            self.held(),
+            self.limit
+        )
+    }
+
     /// Take `bytes` from the budget, or `None` when that would exceed it (an empty budget
     /// always admits one request, whatever its size).
     pub fn try_acquire(self: &Arc<Self>, bytes: usize) -> Option<BudgetPermit> {
@@ -109,16 +119,8 @@ pub async fn admit_body(State(state): State<AppState>, req: Request, next: Next)
     let Some(permit) = budget.try_acquire(bytes) else {
         metrics::counter!("aquadepth_rejections_total", "pool" => "http", "reason" => "memory_budget")
             .increment(1);
-        return Problem::from_kind(
-            ErrorKind::Overloaded,
-            format!(
-                "the server holds {} of its {}-byte budget for request bodies (--max-queued-bytes); \
-                 this {bytes}-byte request does not fit now: retry shortly",
-                budget.held(),
-                budget.limit()
-            ),
-        )
-        .into_response();
+        return Problem::from_kind(ErrorKind::Overloaded, budget.refusal(bytes, "request"))
+            .into_response();
     };
     let res = next.run(req).await;
     drop(permit);

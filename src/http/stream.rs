@@ -294,13 +294,7 @@ async fn process(
     let result: Result<(HeaderMap, Timings, Vec<u8>), Error> = match (&work, permit) {
         (_, None) => Err(Error::new(
             ErrorKind::Overloaded,
-            format!(
-                "the server holds {} of its {}-byte budget for request bodies (--max-queued-bytes); \
-                 this {}-byte frame does not fit now",
-                budget.held(),
-                budget.limit(),
-                bytes.len()
-            ),
+            budget.refusal(bytes.len(), "frame"),
         )),
         (work, Some(_permit)) => match work {
             Work::Depth { opts, format } => services.depth(bytes, opts, *format).await.map(|out| {
