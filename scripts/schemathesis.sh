@@ -10,6 +10,8 @@
 # a points CSV with its header — which no JSON Schema states; docs/http.md says more.
 #
 # Usage: scripts/schemathesis.sh [BINARY]   (default: target/debug/aquadepth, built by the suite)
+#        scripts/schemathesis.sh --install  (only create the tool's venv; scripts/test.sh does
+#                                            this while the Rust build runs)
 # Environment: ST_MAX_EXAMPLES (default 40), ST_SEED (default 1).
 # The tool lives in <repo>/.venv-schemathesis (git-ignored), created on first use from the
 # pinned versions in scripts/schemathesis-requirements.txt (the only step that needs the
@@ -29,6 +31,7 @@ if [[ ! -x "$VENV/bin/st" || ! -f "$stamp" ]] || ! cmp -s "$stamp" "$REQS"; then
     "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$REQS"
     cp "$REQS" "$stamp"
 fi
+[[ "${1:-}" == "--install" ]] && exit 0
 
 work="$(mktemp -d)"
 server_pid=""
