@@ -3,9 +3,10 @@
 # onnxruntime wheel, cargo-nextest, the deployment linters, schemathesis, Debian's chromium
 # and chromium-driver for the console's browser test), then runs every test and prints the
 # test runner's summary.
-# Order: the Rust build of every test target, with the installs and the deployment linters
-# running beside it (they wait on the network, not the CPU); schemathesis against a live server
-# (the binary the build just made); every Rust test (nextest's summary); the doctests.
+# Order: one Rust build of every target, linted by clippy as it compiles (below), with the
+# installs and the deployment linters running beside it (they wait on the network, not the
+# CPU); schemathesis against a live server (the binary the build just made); every Rust test
+# (nextest's summary); the doctests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,10 +34,25 @@ deploy=$!
 scripts/schemathesis.sh --install >"$logs/schemathesis-install.log" 2>&1 &
 st_install=$!
 
-# One build of every test target; it also makes target/debug/aquadepth (the integration tests
-# run it), with the same features as the tests, so nothing is built twice.
+# Lints ride on the build: clippy-driver compiles this crate's targets (dependencies are
+# compiled by plain rustc), with warnings denied, which is what
+# `cargo clippy --all-targets -- -D warnings` checks; CLIPPY_ARGS is how cargo-clippy itself
+# hands `-D warnings` to the driver. A separate `cargo clippy` would type-check every
+# dependency a second time (metadata only, a different artifact from the build's), which was
+# half of a clean run on 2 cores.
+clippy_driver="$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || true)"
+if [[ -z "$clippy_driver" ]]; then
+    rustup component add clippy
+    clippy_driver="$(rustup which clippy-driver)"
+fi
+export RUSTC_WORKSPACE_WRAPPER="$clippy_driver"
+export CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+
+# One build of every target (lib, bins, unit and integration tests, benches, examples). It
+# makes target/debug/aquadepth, which the integration tests and schemathesis run, with the
+# tests' features, so nothing is built twice.
 build_rc=0
-cargo nextest run --no-run || build_rc=$?
+cargo build --all-targets || build_rc=$?
 
 setup_rc=0
 for job in "browser:$browser" "deploy:$deploy" "schemathesis-install:$st_install"; do
