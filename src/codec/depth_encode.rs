@@ -76,12 +76,8 @@ fn png_text(entries: Vec<(String, String)>) -> Vec<(String, String)> {
 
 fn png16(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     meta.check_png16()?;
-    let scale = meta.png16;
-    // PNG stores 16-bit samples big-endian.
-    let mut buf = Vec::with_capacity(map.data.len() * 2);
-    for &d in &map.data {
-        buf.extend_from_slice(&scale.level(d).to_be_bytes());
-    }
+    let mut buf = vec![0u8; map.data.len() * 2];
+    meta.png16.levels_be(&map.data, &mut buf);
     encode::png(
         &buf,
         map.width,
@@ -136,17 +132,18 @@ fn inferno_lut() -> [[u8; 3]; 256] {
 fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let lut = inferno_lut();
     let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
-    let span = f64::from(hi) - f64::from(lo);
-    let mut rgb = Vec::with_capacity(map.data.len() * 3);
-    for &d in &map.data {
+    let (lo64, span) = (f64::from(lo), f64::from(hi) - f64::from(lo));
+    let mut rgb = vec![0u8; map.data.len() * 3];
+    // Rounding a value clamped to [0, 255] equals clamping the rounded value, so the index is
+    // `round_ties_even(clamp((d − lo)/span·255))`: exact, branch-free, vectorised.
+    for (o, &d) in rgb.chunks_exact_mut(3).zip(&map.data) {
+        let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
         let idx = if d.is_finite() && span > 0.0 {
-            ((f64::from(d) - f64::from(lo)) / span * 255.0)
-                .round_ties_even()
-                .clamp(0.0, 255.0) as usize
+            meta::round_ties_even_small(t) as u8
         } else {
             0
         };
-        rgb.extend_from_slice(&lut[idx]);
+        o.copy_from_slice(&lut[usize::from(idx)]);
     }
     encode::png(
         &rgb,
@@ -162,6 +159,51 @@ fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_rounding_is_round_ties_even() {
+        let mut cases = vec![
+            0.0,
+            0.5,
+            1.5,
+            2.5,
+            254.5,
+            255.0,
+            65534.5,
+            65535.0,
+            1e-300,
+            0.49999999999999994,
+        ];
+        let mut x = 0.123_f64;
+        for _ in 0..100_000 {
+            x = (x * 7919.0 + 0.377).fract();
+            cases.push(x * 65535.0);
+            cases.push((x * 65535.0).floor() + 0.5);
+        }
+        for v in cases {
+            assert_eq!(meta::round_ties_even_small(v), v.round_ties_even(), "{v}");
+        }
+        assert!(meta::round_ties_even_small(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn bulk_levels_equal_the_per_sample_quantiser() {
+        let data: Vec<f32> = (0..5000)
+            .map(|i| match i % 7 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                2 => -1.0,
+                _ => i as f32 * 0.37,
+            })
+            .collect();
+        for scale in [Png16Scale::FullScale(1000.0), Png16Scale::PerCount(0.001)] {
+            let mut out = vec![0u8; data.len() * 2];
+            scale.levels_be(&data, &mut out);
+            for (o, &d) in out.chunks_exact(2).zip(&data) {
+                assert_eq!(u16::from_be_bytes([o[0], o[1]]), scale.level(d), "{d}");
+            }
+        }
+    }
 
     #[test]
     fn png16_levels_follow_the_spec_formula() {

@@ -37,6 +37,16 @@ pub enum Png16Scale {
     PerCount(f64),
 }
 
+/// `v.round_ties_even()` for `0 ≤ v < 2⁵²` (NaN stays NaN): adding and removing 2⁵² leaves
+/// no fraction bits, so the addition itself rounds, to nearest with ties to even (IEEE's
+/// default mode). Bit-identical to `round_ties_even`, which on the baseline x86-64 target
+/// (no SSE4.1 `roundsd`) is a libm call per sample; this is two additions and vectorises.
+#[inline(always)]
+pub(crate) fn round_ties_even_small(v: f64) -> f64 {
+    const SHIFT: f64 = 4_503_599_627_370_496.0; // 2^52
+    (v + SHIFT) - SHIFT
+}
+
 impl Png16Scale {
     /// Depth units per count, the factor a reader multiplies the counts by.
     pub fn depth_per_count(self) -> f64 {
@@ -50,14 +60,46 @@ impl Png16Scale {
     /// numpy's `round` does.
     #[inline]
     pub fn level(self, d: f32) -> u16 {
-        if !d.is_finite() {
-            return 0;
-        }
         let v = match self {
             Png16Scale::FullScale(max) => (f64::from(d) / f64::from(max)).clamp(0.0, 1.0) * 65535.0,
             Png16Scale::PerCount(step) => (f64::from(d) / step).clamp(0.0, 65535.0),
         };
-        v.round_ties_even() as u16
+        if d.is_finite() {
+            round_ties_even_small(v) as u16
+        } else {
+            0
+        }
+    }
+
+    /// [`level`](Self::level) of every sample, as big-endian bytes (PNG's order) into `out`
+    /// (two bytes a sample). One branch-free loop, so it vectorises.
+    pub fn levels_be(self, data: &[f32], out: &mut [u8]) {
+        assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
+        match self {
+            Png16Scale::FullScale(max) => {
+                let max = f64::from(max);
+                for (o, &d) in out.chunks_exact_mut(2).zip(data) {
+                    let v = (f64::from(d) / max).clamp(0.0, 1.0) * 65535.0;
+                    let l = if d.is_finite() {
+                        round_ties_even_small(v) as u16
+                    } else {
+                        0
+                    };
+                    o.copy_from_slice(&l.to_be_bytes());
+                }
+            }
+            Png16Scale::PerCount(step) => {
+                for (o, &d) in out.chunks_exact_mut(2).zip(data) {
+                    let v = (f64::from(d) / step).clamp(0.0, 65535.0);
+                    let l = if d.is_finite() {
+                        round_ties_even_small(v) as u16
+                    } else {
+                        0
+                    };
+                    o.copy_from_slice(&l.to_be_bytes());
+                }
+            }
+        }
     }
 
     fn is_valid(self) -> bool {

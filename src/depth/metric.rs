@@ -486,27 +486,36 @@ fn predict_loo(
     nb.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
     nb.truncate(NEIGHBOURS);
     let k = nb.len();
-    let dx: Vec<f64> = nb.iter().map(|&(_, j)| (m.x[j] - m.x[i]) / scale).collect();
-    let dy: Vec<f64> = nb.iter().map(|&(_, j)| (m.y[j] - m.y[i]) / scale).collect();
-    let vv: Vec<f64> = nb.iter().map(|&(_, j)| v[j]).collect();
-    let base: Vec<f64> = nb
-        .iter()
-        .map(|&(d, _)| 1.0 / (d / scale + LOO_OFFSET).powi(2))
-        .collect();
+    // Fixed-size buffers: this runs for every point in every round (thousands of calls).
+    let mut buf = [[0.0f64; NEIGHBOURS]; 4];
+    for (t, &(d, j)) in nb.iter().enumerate() {
+        buf[0][t] = (m.x[j] - m.x[i]) / scale;
+        buf[1][t] = (m.y[j] - m.y[i]) / scale;
+        buf[2][t] = v[j];
+        buf[3][t] = 1.0 / (d / scale + LOO_OFFSET).powi(2);
+    }
+    let [dx, dy, vv, base] = &buf;
+    let (dx, dy, vv, base) = (&dx[..k], &dy[..k], &vv[..k], &base[..k]);
     // IRLS with Huber weights, starting from the median (a flat plane).
-    let mut c = [median(&mut vv.clone()), 0.0, 0.0];
-    let mut wt = base.clone();
-    let mut r = vec![0.0; k];
+    let mut scratch = [0.0f64; NEIGHBOURS];
+    scratch[..k].copy_from_slice(vv);
+    let mut c = [median(&mut scratch[..k]), 0.0, 0.0];
+    let mut wt = [0.0f64; NEIGHBOURS];
+    wt[..k].copy_from_slice(base);
+    let mut r = [0.0f64; NEIGHBOURS];
     for _ in 0..3 {
-        for (t, rt) in r.iter_mut().enumerate() {
+        for (t, rt) in r[..k].iter_mut().enumerate() {
             *rt = vv[t] - (c[0] + c[1] * dx[t] + c[2] * dy[t]);
         }
-        let s = 1.4826 * median(&mut r.iter().map(|x| x.abs()).collect::<Vec<_>>()) + 0.02;
-        for ((wt_t, &bt), &rt) in wt.iter_mut().zip(&base).zip(&r) {
+        for (s, &rt) in scratch[..k].iter_mut().zip(&r[..k]) {
+            *s = rt.abs();
+        }
+        let s = 1.4826 * median(&mut scratch[..k]) + 0.02;
+        for ((wt_t, &bt), &rt) in wt[..k].iter_mut().zip(base).zip(&r[..k]) {
             *wt_t = bt * (2.0 * s / rt.abs().max(1e-12)).min(1.0);
         }
-        let sw: f64 = wt.iter().sum();
-        match plane_fit(&dx, &dy, &vv, &wt, LOO_RIDGE * sw) {
+        let sw: f64 = wt[..k].iter().sum();
+        match plane_fit(dx, dy, vv, &wt[..k], LOO_RIDGE * sw) {
             Some(next) => c = next,
             None => break,
         }
@@ -641,15 +650,20 @@ fn robust(
     rasterize(&ktri, &kv, w, h, &mut field, &mut filled);
     extrapolate(&ktri, &kx, &ky, &kv, w, h, scale, &mut field, &filled);
 
-    // ℓ = v + b·q with q = −ln max(p, REL_FLOOR).
+    // ℓ = v + b·q with q = −ln max(p, REL_FLOOR); with b = 0 (the usual choice on FLSea)
+    // that is v itself, and the logarithm of every pixel is skipped.
     let log_map = DepthMap::new(
         w as u32,
         h as u32,
-        field
-            .iter()
-            .zip(&relative.data)
-            .map(|(&f, &p)| (f - b * f64::from(p).max(REL_FLOOR).ln()) as f32)
-            .collect(),
+        if b == 0.0 {
+            field.iter().map(|&f| f as f32).collect()
+        } else {
+            field
+                .iter()
+                .zip(&relative.data)
+                .map(|(&f, &p)| (f - b * f64::from(p).max(REL_FLOOR).ln()) as f32)
+                .collect()
+        },
     );
     let log_map = guided_filter(
         guide,
