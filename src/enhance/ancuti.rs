@@ -61,56 +61,41 @@ impl Plane {
     }
 }
 
-/// `dst = Σ_k half[k]·(src[i−k] + src[i+k])` along rows (horizontal) with reflect-101 borders.
+/// Separable blur with the symmetric kernel whose centre-first half is `half`, reflect-101
+/// borders: per output row, the vertical pass into a row buffer, then the horizontal pass,
+/// appended to the output (no intermediate plane, and no zero-filled output to overwrite).
 #[inline(always)]
-fn blur_rows(src: &Plane, half: &[f32]) -> Plane {
+fn blur(src: &Plane, half: &[f32]) -> Plane {
     let r = half.len() - 1;
     let (w, h) = (src.w, src.h);
-    let mut out = Plane::new(w, h);
-    let mut pad = vec![0.0f32; w + 2 * r];
+    let mut out = Vec::with_capacity(w * h);
+    let mut col = vec![0.0f32; w];
+    let mut row = vec![0.0f32; w];
+    let mut pad = Vec::with_capacity(w + 2 * r);
     for y in 0..h {
-        let row = src.row(y);
-        for (i, p) in pad.iter_mut().enumerate() {
-            *p = row[reflect101(i as isize - r as isize, w)];
-        }
-        let o = &mut out.v[y * w..(y + 1) * w];
-        for (o, &c) in o.iter_mut().zip(&pad[r..r + w]) {
-            *o = half[0] * c;
-        }
-        for (k, &wk) in half.iter().enumerate().skip(1) {
-            let (a, b) = (&pad[r - k..r - k + w], &pad[r + k..r + k + w]);
-            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                *o += wk * (a + b);
-            }
-        }
-    }
-    out
-}
-
-/// The same along columns, one output row at a time from whole input rows.
-#[inline(always)]
-fn blur_cols(src: &Plane, half: &[f32]) -> Plane {
-    let (w, h) = (src.w, src.h);
-    let mut out = Plane::new(w, h);
-    for y in 0..h {
-        let o = &mut out.v[y * w..(y + 1) * w];
-        for (o, &c) in o.iter_mut().zip(src.row(y)) {
+        for (o, &c) in col.iter_mut().zip(src.row(y)) {
             *o = half[0] * c;
         }
         for (k, &wk) in half.iter().enumerate().skip(1) {
             let a = src.row(reflect101(y as isize - k as isize, h));
             let b = src.row(reflect101(y as isize + k as isize, h));
-            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+            for ((o, &a), &b) in col.iter_mut().zip(a).zip(b) {
                 *o += wk * (a + b);
             }
         }
+        pad_row(&col, r, &mut pad);
+        for (o, &c) in row.iter_mut().zip(&pad[r..r + w]) {
+            *o = half[0] * c;
+        }
+        for (k, &wk) in half.iter().enumerate().skip(1) {
+            let (a, b) = (&pad[r - k..r - k + w], &pad[r + k..r + k + w]);
+            for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
+                *o += wk * (a + b);
+            }
+        }
+        out.extend_from_slice(&row);
     }
-    out
-}
-
-#[inline(always)]
-fn blur(src: &Plane, half: &[f32]) -> Plane {
-    blur_cols(&blur_rows(src, half), half)
+    Plane { w, h, v: out }
 }
 
 /// Half of the 5-tap binomial kernel `[1, 4, 6, 4, 1]/16`, centre first.
@@ -254,14 +239,23 @@ struct LabTables {
     f: Box<Table>,
 }
 
-/// `LUT_STEPS + 1` samples and a copy of the last, read as `table[i]`, `table[i + 1]`.
-type Table = [f32; LUT_STEPS + 2];
+/// `LUT_STEPS + 1` samples and a copy of the last, read as `table[i]`, `table[i + 1]`, in an
+/// array of a power-of-two length so that a masked index needs no bounds check (the rest is
+/// padding).
+type Table = [f32; TABLE_LEN];
+const TABLE_LEN: usize = (LUT_STEPS + 2).next_power_of_two();
 
 impl LabTables {
+    /// The tables, computed once per process (8 194 `powf`/`cbrt` calls).
+    fn get() -> &'static LabTables {
+        static TABLES: std::sync::OnceLock<LabTables> = std::sync::OnceLock::new();
+        TABLES.get_or_init(LabTables::new)
+    }
+
     fn new() -> Self {
         let grid = |g: &dyn Fn(f64) -> f64| -> Box<Table> {
-            let mut t = Box::new([0.0f32; LUT_STEPS + 2]);
-            for (i, v) in t.iter_mut().enumerate() {
+            let mut t = Box::new([0.0f32; TABLE_LEN]);
+            for (i, v) in t.iter_mut().take(LUT_STEPS + 2).enumerate() {
                 *v = g((i as f64 / LUT_STEPS as f64).min(1.0)) as f32;
             }
             t
@@ -284,31 +278,114 @@ impl LabTables {
         }
     }
 
+    /// Where `v` falls in a table: the sample index and the fraction past it. `max`/`min`
+    /// rather than `clamp` so NaN maps to 0 and the conversion needs no NaN test.
     #[inline(always)]
+    #[expect(clippy::manual_clamp, reason = "clamp keeps NaN; max/min map it to 0")]
+    fn locate(v: f32) -> (usize, f32) {
+        let x = v.max(0.0).min(1.0) * LUT_STEPS as f32;
+        let i = (x as i32).clamp(0, LUT_STEPS as i32);
+        (i as usize, x - i as f32)
+    }
+
+    #[cfg(test)]
     fn read(table: &Table, v: f32) -> f32 {
-        let x = v.clamp(0.0, 1.0) * LUT_STEPS as f32;
-        let i = (x as usize).min(LUT_STEPS);
-        let t = x - i as f32;
+        let (i, t) = Self::locate(v);
         table[i] + t * (table[i + 1] - table[i])
     }
 
-    /// CIELab of a linear-range RGB sample in [0, 1] (D65, 2°; L in 0..100).
     #[inline(always)]
+    fn xyz(r: f32, g: f32, b: f32) -> [f32; 3] {
+        [
+            (0.412453 * r + 0.357580 * g + 0.180423 * b) / 0.95047,
+            0.212671 * r + 0.715160 * g + 0.072169 * b,
+            (0.019334 * r + 0.119193 * g + 0.950227 * b) / 1.08883,
+        ]
+    }
+
+    /// CIELab of a linear-range RGB sample in [0, 1] (D65, 2°; L in 0..100).
+    #[cfg(test)]
     fn lab(&self, r: f32, g: f32, b: f32) -> [f32; 3] {
         let (r, g, b) = (
             Self::read(&self.linear, r),
             Self::read(&self.linear, g),
             Self::read(&self.linear, b),
         );
-        let x = (0.412453 * r + 0.357580 * g + 0.180423 * b) / 0.95047;
-        let y = 0.212671 * r + 0.715160 * g + 0.072169 * b;
-        let z = (0.019334 * r + 0.119193 * g + 0.950227 * b) / 1.08883;
+        let [x, y, z] = Self::xyz(r, g, b);
         let (fx, fy, fz) = (
             Self::read(&self.f, x),
             Self::read(&self.f, y),
             Self::read(&self.f, z),
         );
         [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+    }
+
+    /// [`lab`](Self::lab) of up to [`LAB_BLOCK`] pixels (`rgb` and `out` planes of one
+    /// length), the same arithmetic in passes: the arithmetic passes vectorise, the table
+    /// loads run as plain loads between them. In one loop per pixel LLVM vectorised none of
+    /// it (24 ns a pixel).
+    #[inline(always)]
+    fn lab_block(&self, rgb: [&[f32]; 3], out: [&mut [f32]; 3]) {
+        let n = rgb[0].len();
+        assert!(n <= LAB_BLOCK && rgb.iter().all(|c| c.len() == n));
+        let mut idx = [[0usize; LAB_BLOCK]; 3];
+        let mut frac = [[0.0f32; LAB_BLOCK]; 3];
+        let mut val = [[0.0f32; LAB_BLOCK]; 3];
+        locate_block(rgb, &mut idx, &mut frac);
+        read_block(&self.linear, n, &idx, &frac, &mut val);
+        let mut xyz = [[0.0f32; LAB_BLOCK]; 3];
+        for k in 0..n {
+            let p = Self::xyz(val[0][k], val[1][k], val[2][k]);
+            (xyz[0][k], xyz[1][k], xyz[2][k]) = (p[0], p[1], p[2]);
+        }
+        locate_block(
+            [&xyz[0][..n], &xyz[1][..n], &xyz[2][..n]],
+            &mut idx,
+            &mut frac,
+        );
+        read_block(&self.f, n, &idx, &frac, &mut val);
+        let [l, a, b] = out;
+        for k in 0..n {
+            let (fx, fy, fz) = (val[0][k], val[1][k], val[2][k]);
+            l[k] = 116.0 * fy - 16.0;
+            a[k] = 500.0 * (fx - fy);
+            b[k] = 200.0 * (fy - fz);
+        }
+    }
+}
+
+/// Pixels per block of [`LabTables::lab_block`] (its scratch arrays live on the stack).
+const LAB_BLOCK: usize = 64;
+
+/// Block scratch: one array per channel.
+type Block<T> = [[T; LAB_BLOCK]; 3];
+
+// Plain functions rather than closures: a closure inside an inlined function was compiled
+// apart, without the caller's target features.
+#[inline(always)]
+fn locate_block(src: [&[f32]; 3], idx: &mut Block<usize>, frac: &mut Block<f32>) {
+    for c in 0..3 {
+        for (k, &v) in src[c].iter().enumerate() {
+            (idx[c][k], frac[c][k]) = LabTables::locate(v);
+        }
+    }
+}
+
+#[inline(always)]
+fn read_block(
+    table: &Table,
+    n: usize,
+    idx: &Block<usize>,
+    frac: &Block<f32>,
+    val: &mut Block<f32>,
+) {
+    for c in 0..3 {
+        for k in 0..n {
+            // `locate` keeps i ≤ LUT_STEPS; the masks only spare the bounds checks.
+            let i = idx[c][k];
+            let (t0, t1) = (table[i & (TABLE_LEN - 1)], table[(i + 1) & (TABLE_LEN - 1)]);
+            val[c][k] = t0 + frac[c][k] * (t1 - t0);
+        }
     }
 }
 
@@ -331,27 +408,56 @@ fn sum(v: &[f32]) -> f64 {
 fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
     let (w, h) = (input[0].w, input[0].h);
     let n = w * h;
-    let mut luma = Plane::new(w, h);
-    let mut lab = [Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
-    let mut out = Plane::new(w, h);
+    let (r, g, b) = (&input[0].v[..n], &input[1].v[..n], &input[2].v[..n]);
+    let luma: Vec<f32> = r
+        .iter()
+        .zip(g)
+        .zip(b)
+        .map(|((&r, &g), &b)| 0.299 * r + 0.587 * g + 0.114 * b)
+        .collect();
+    // Saturation: deviation of the channels from the luma.
+    let sat: Vec<f32> = r
+        .iter()
+        .zip(g)
+        .zip(b)
+        .zip(&luma)
+        .map(|(((&r, &g), &b), &l)| {
+            (((r - l).powi(2) + (g - l).powi(2) + (b - l).powi(2)) / 3.0).sqrt()
+        })
+        .collect();
+    let luma = Plane { w, h, v: luma };
+    let mut out = Plane { w, h, v: sat };
+    let mut lab: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
+    let mut block = [[0.0f32; LAB_BLOCK]; 3];
+    for (start, end) in (0..n)
+        .step_by(LAB_BLOCK)
+        .map(|s| (s, (s + LAB_BLOCK).min(n)))
     {
-        let (r, g, b) = (&input[0].v[..n], &input[1].v[..n], &input[2].v[..n]);
-        let [l0, l1, l2] = &mut lab;
-        let (l0, l1, l2) = (&mut l0.v[..n], &mut l1.v[..n], &mut l2.v[..n]);
-        let (luma, sat) = (&mut luma.v[..n], &mut out.v[..n]);
-        for i in 0..n {
-            let (r, g, b) = (r[i], g[i], b[i]);
-            let l = 0.299 * r + 0.587 * g + 0.114 * b;
-            luma[i] = l;
-            // Saturation: deviation of the channels from the luma.
-            sat[i] = (((r - l).powi(2) + (g - l).powi(2) + (b - l).powi(2)) / 3.0).sqrt();
-            let c = tables.lab(r, g, b);
-            (l0[i], l1[i], l2[i]) = (c[0], c[1], c[2]);
+        let len = end - start;
+        {
+            let [b0, b1, b2] = &mut block;
+            tables.lab_block(
+                [&r[start..end], &g[start..end], &b[start..end]],
+                [&mut b0[..len], &mut b1[..len], &mut b2[..len]],
+            );
+        }
+        for (l, b) in lab.iter_mut().zip(&block) {
+            l.extend_from_slice(&b[..len]);
         }
     }
+    let [l0, l1, l2] = lab;
+    let lab = [
+        Plane { w, h, v: l0 },
+        Plane { w, h, v: l1 },
+        Plane { w, h, v: l2 },
+    ];
     let sum = [sum(&lab[0].v), sum(&lab[1].v), sum(&lab[2].v)];
     let mean = sum.map(|s| (s / n as f64) as f32);
-    let [b0, b1, b2] = lab.map(|p| blur(&p, &BINOMIAL));
+    let [b0, b1, b2] = [
+        blur(&lab[0], &BINOMIAL),
+        blur(&lab[1], &BINOMIAL),
+        blur(&lab[2], &BINOMIAL),
+    ];
     for (((o, &a), &b), &c) in out.v.iter_mut().zip(&b0.v).zip(&b1.v).zip(&b2.v) {
         let (d0, d1, d2) = (mean[0] - a, mean[1] - b, mean[2] - c);
         *o += (d0 * d0 + d1 * d1 + d2 * d2).sqrt();
@@ -374,39 +480,83 @@ fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
 /// The second input: `N{2I − G_σ * I}` per channel, `N` the min/max stretch to [0, 1]
 /// (a constant channel is kept as it is).
 #[inline(always)]
-fn sharpened(base: &[Plane; 3], sigma: f32) -> [Plane; 3] {
+fn sharpened(base: [Plane; 3], sigma: f32) -> [Plane; 3] {
     let k = gaussian_kernel(sigma);
     let half = &k[k.len() / 2..];
-    base.clone().map(|p| {
-        let g = if half.len() > 1 {
-            blur(&p, half)
-        } else {
-            p.clone()
-        };
-        let mut u = p;
-        for (u, &g) in u.v.iter_mut().zip(&g.v) {
-            *u = 2.0 * *u - g;
+    // Three calls rather than `array::map`: a closure run by `map` is compiled without the
+    // caller's target features (see `fuse`).
+    let [r, g, b] = base;
+    [sharpen(r, half), sharpen(g, half), sharpen(b, half)]
+}
+
+/// `N{2p − G * p}` of one plane (`half` the Gaussian's centre-first half).
+#[inline(always)]
+fn sharpen(p: Plane, half: &[f32]) -> Plane {
+    let mut u = if half.len() > 1 {
+        blur(&p, half)
+    } else {
+        p.clone()
+    };
+    for (u, &p) in u.v.iter_mut().zip(&p.v) {
+        *u = 2.0 * p - *u;
+    }
+    let (lo, hi) = min_max(&u.v);
+    if hi > lo {
+        let s = 1.0 / (hi - lo);
+        u.v.iter_mut().for_each(|v| *v = (*v - lo) * s);
+    } else {
+        u.v.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
+    }
+    u
+}
+
+/// Smallest and largest value, in sixteen independent lanes (vectorises).
+#[inline(always)]
+fn min_max(v: &[f32]) -> (f32, f32) {
+    let mut lo = [f32::INFINITY; 16];
+    let mut hi = [f32::NEG_INFINITY; 16];
+    let mut chunks = v.chunks_exact(16);
+    for c in &mut chunks {
+        for k in 0..16 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
         }
-        let (lo, hi) =
-            u.v.iter()
-                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-        if hi > lo {
-            let s = 1.0 / (hi - lo);
-            u.v.iter_mut().for_each(|v| *v = (*v - lo) * s);
-        } else {
-            u.v.iter_mut().for_each(|v| *v = v.clamp(0.0, 1.0));
-        }
-        u
-    })
+    }
+    let fold = |a: f32, &x: &f32| a.min(x);
+    let lo = chunks
+        .remainder()
+        .iter()
+        .fold(lo.iter().fold(f32::INFINITY, fold), fold);
+    let hi = chunks
+        .remainder()
+        .iter()
+        .chain(&hi)
+        .fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+    (lo, hi)
+}
+
+/// Channel planes of interleaved RGB samples `px` through a 256-entry table.
+#[inline(always)]
+fn planes_of(px: &[u8], w: usize, h: usize, lut: &[f32; 256]) -> [Plane; 3] {
+    let mut p = [Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
+    let [r, g, b] = &mut p;
+    for (((s, r), g), b) in px.chunks_exact(3).zip(&mut r.v).zip(&mut g.v).zip(&mut b.v) {
+        (*r, *g, *b) = (
+            lut[usize::from(s[0])],
+            lut[usize::from(s[1])],
+            lut[usize::from(s[2])],
+        );
+    }
+    p
 }
 
 /// Fuse the two inputs derived from the white-balanced 8-bit image `wb` (non-empty).
 ///
 /// Compiled for AVX-512 and AVX2 besides the baseline and chosen at run time
 /// (`multiversion`), with every step inlined into it: the loops are plain Rust that LLVM
-/// vectorises wider where the features are there. No version reorders an addition or fuses a
+/// vectorises wider where the features are there. Nothing in it runs through a closure that a
+/// standard-library function calls (`array::map`, say): such a closure is compiled apart,
+/// without the features, and was a third of the time. No version reorders an addition or fuses a
 /// multiply-add (Rust never contracts floating-point operations), so all give the same bytes.
 #[multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
@@ -415,22 +565,15 @@ fn sharpened(base: &[Plane; 3], sigma: f32) -> [Plane; 3] {
 pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
     let (w, h) = (wb.width() as usize, wb.height() as usize);
     let px = wb.as_raw();
-    let planes_of = |f: &dyn Fn(u8) -> f32| -> [Plane; 3] {
-        std::array::from_fn(|c| Plane {
-            w,
-            h,
-            v: px.iter().skip(c).step_by(3).map(|&v| f(v)).collect(),
-        })
-    };
-    let gamma: Vec<f32> = (0..256)
-        .map(|i| (i as f64 / 255.0).powf(f64::from(GAMMA)) as f32)
-        .collect();
-    let input1 = planes_of(&|v| gamma[v as usize]);
-    let input2 = sharpened(&planes_of(&|v| f32::from(v) / 255.0), sigma);
+    let gamma: [f32; 256] =
+        std::array::from_fn(|i| (i as f64 / 255.0).powf(f64::from(GAMMA)) as f32);
+    let unit: [f32; 256] = std::array::from_fn(|i| i as f32 / 255.0);
+    let input1 = planes_of(px, w, h, &gamma);
+    let input2 = sharpened(planes_of(px, w, h, &unit), sigma);
 
-    let tables = LabTables::new();
-    let w1 = weight(&input1, &tables);
-    let w2 = weight(&input2, &tables);
+    let tables = LabTables::get();
+    let w1 = weight(&input1, tables);
+    let w2 = weight(&input2, tables);
     // Normalised weight of input 1; input 2's is its complement, at every pyramid level too
     // (the binomial filter is linear and keeps constants).
     let mut wn = w1;
@@ -443,7 +586,7 @@ pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
     // The fused pyramid `L{I2} + G{W̄1}·(L{I1} − L{I2})` collapses to
     // `I2 + collapse(G{W̄1}·L{I1 − I2})`: the pyramid is linear and collapsing `L{I2}` gives
     // `I2` back, so one Laplacian pyramid per channel (of the difference) does the work of two.
-    let mut out = vec![0u8; px.len()];
+    let mut channels: [Vec<u8>; 3] = Default::default();
     for (c, (a, b)) in input1.into_iter().zip(input2).enumerate() {
         let mut d = a;
         for (d, &b) in d.v.iter_mut().zip(&b.v) {
@@ -456,9 +599,17 @@ pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
             }
         }
         let r = collapse(ld);
-        for ((o, &v), &b) in out.iter_mut().skip(c).step_by(3).zip(&r.v).zip(&b.v) {
-            *o = ((v + b) * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8;
-        }
+        // Rounded per channel (contiguous, so it vectorises), interleaved below.
+        channels[c] =
+            r.v.iter()
+                .zip(&b.v)
+                .map(|(&v, &b)| ((v + b) * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8)
+                .collect();
+    }
+    let mut out = vec![0u8; px.len()];
+    let [r, g, b] = &channels;
+    for (((o, &r), &g), &b) in out.chunks_exact_mut(3).zip(r).zip(g).zip(b) {
+        o.copy_from_slice(&[r, g, b]);
     }
     RgbImage::from_raw(wb.width(), wb.height(), out).expect("same size")
 }
@@ -598,7 +749,7 @@ mod tests {
             })
         };
         let i1 = planes(&|v| (f64::from(v) / 255.0).powf(f64::from(GAMMA)) as f32);
-        let i2 = sharpened(&planes(&|v| f32::from(v) / 255.0), 1.5);
+        let i2 = sharpened(planes(&|v| f32::from(v) / 255.0), 1.5);
         let t = LabTables::new();
         let (w1, w2) = (weight(&i1, &t), weight(&i2, &t));
         let mut wn = w1;
@@ -636,6 +787,30 @@ mod tests {
             }
         }
         assert!(max_diff <= 1, "{max_diff}");
+    }
+
+    /// The blocked conversion is the per-pixel one, bit for bit, on every block length.
+    #[test]
+    fn lab_blocks_equal_per_pixel_lab() {
+        let t = LabTables::new();
+        let mut x = 0.3f32;
+        let mut next = || {
+            x = (x * 97.13 + 0.219).fract();
+            x * 1.2 - 0.1 // a little outside [0, 1] too, as a sharpened input can be
+        };
+        for n in [1usize, 7, 63, 64] {
+            let rgb: [Vec<f32>; 3] = std::array::from_fn(|_| (0..n).map(|_| next()).collect());
+            let mut out = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
+            {
+                let [a, b, c] = &mut out;
+                t.lab_block([&rgb[0], &rgb[1], &rgb[2]], [a, b, c]);
+            }
+            for k in 0..n {
+                let want = t.lab(rgb[0][k], rgb[1][k], rgb[2][k]);
+                let got = [out[0][k], out[1][k], out[2][k]];
+                assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "{n}: {k}");
+            }
+        }
     }
 
     #[test]
