@@ -277,13 +277,51 @@ fn rasterize(tri: &Tri, values: &[f64], w: usize, h: usize, out: &mut [f64], fil
         }
         let (x1, y1) = (x1 as usize, y1 as usize);
         let eps = -1e-9 * area.abs();
+        let sign = area.signum();
+        // The three edge functions below are linear in x along a row; where `sign·w ≥ eps`
+        // for all three is an interval. Only that interval, widened by a pixel against
+        // rounding, is tested (the test itself is unchanged): the bounding box of a thin
+        // triangle is mostly outside it.
+        let slopes = [
+            sign * (pb.y - pc.y),  // wa
+            sign * (pc.y - pa.y),  // wb
+            -sign * (pb.y - pa.y), // wc
+        ];
         for y in y0..=y1 {
             let fy = y as f64;
-            for x in x0..=x1 {
-                let fx = x as f64;
-                // Barycentric weights of b and c, scaled by the signed area.
+            let at_x0 = {
+                let fx = x0 as f64;
                 let wb = (fx - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (fy - pa.y);
                 let wc = (pb.x - pa.x) * (fy - pa.y) - (fx - pa.x) * (pb.y - pa.y);
+                [sign * (area - wb - wc), sign * wb, sign * wc]
+            };
+            let (mut lo, mut hi) = (x0 as f64, x1 as f64);
+            for (&a, &b) in slopes.iter().zip(&at_x0) {
+                // sign·w(x) = b + a·(x − x0) ≥ eps
+                if a > 0.0 {
+                    lo = lo.max(x0 as f64 + (eps - b) / a);
+                } else if a < 0.0 {
+                    hi = hi.min(x0 as f64 + (eps - b) / a);
+                } else if b < eps - 1e-9 * area.abs() {
+                    hi = lo - 3.0; // nowhere on this row
+                }
+            }
+            if lo > hi + 2.0 {
+                continue;
+            }
+            let xs = ((lo.floor() - 1.0).max(x0 as f64)) as usize;
+            let xe = ((hi.ceil() + 1.0).min(x1 as f64)) as usize;
+            // Barycentric weights of b and c, scaled by the signed area: exact at the span's
+            // start, then stepped along the row (they are linear in x).
+            let fx = xs as f64;
+            let mut wb = (fx - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (fy - pa.y);
+            let mut wc = (pb.x - pa.x) * (fy - pa.y) - (fx - pa.x) * (pb.y - pa.y);
+            let (dwb, dwc) = (pc.y - pa.y, -(pb.y - pa.y));
+            for x in xs..=xe {
+                if x > xs {
+                    wb += dwb;
+                    wc += dwc;
+                }
                 let wa = area - wb - wc;
                 let inside = if area > 0.0 {
                     wa >= eps && wb >= eps && wc >= eps
@@ -483,8 +521,13 @@ fn predict_loo(
     if nb.len() < 3 {
         return None;
     }
-    nb.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
-    nb.truncate(NEIGHBOURS);
+    // The NEIGHBOURS nearest, nearest first (select, then sort only those).
+    let by_distance = |a: &(f64, usize), b: &(f64, usize)| a.0.partial_cmp(&b.0).expect("finite");
+    if nb.len() > NEIGHBOURS {
+        nb.select_nth_unstable_by(NEIGHBOURS - 1, by_distance);
+        nb.truncate(NEIGHBOURS);
+    }
+    nb.sort_unstable_by(by_distance);
     let k = nb.len();
     // Fixed-size buffers: this runs for every point in every round (thousands of calls).
     let mut buf = [[0.0f64; NEIGHBOURS]; 4];
@@ -792,6 +835,89 @@ fn extrapolate(
             let g = |a: usize, b: usize| grid[b * gw + a];
             field[i] = (1.0 - fy) * ((1.0 - fx) * g(cx, cy) + fx * g(cx1, cy))
                 + fy * ((1.0 - fx) * g(cx, cy1) + fx * g(cx1, cy1));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rasteriser as first written: every pixel of each triangle's bounding box tested.
+    fn rasterize_box(tri: &Tri, values: &[f64], w: usize, h: usize) -> (Vec<f64>, Vec<bool>) {
+        let (mut out, mut filled) = (vec![0.0; w * h], vec![false; w * h]);
+        for face in tri.inner_faces() {
+            let [a, b, c] = face.vertices();
+            let (pa, pb, pc) = (a.position(), b.position(), c.position());
+            let v = [a, b, c].map(|v| values[v.fix().index()]);
+            let area = (pb.x - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (pb.y - pa.y);
+            if area.abs() < 1e-12 {
+                continue;
+            }
+            let eps = -1e-9 * area.abs();
+            for y in 0..h {
+                for x in 0..w {
+                    let (fx, fy) = (x as f64, y as f64);
+                    let wb = (fx - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (fy - pa.y);
+                    let wc = (pb.x - pa.x) * (fy - pa.y) - (fx - pa.x) * (pb.y - pa.y);
+                    let wa = area - wb - wc;
+                    let inside = if area > 0.0 {
+                        wa >= eps && wb >= eps && wc >= eps
+                    } else {
+                        wa <= -eps && wb <= -eps && wc <= -eps
+                    };
+                    let i = y * w + x;
+                    if inside && !filled[i] {
+                        out[i] = (wa * v[0] + wb * v[1] + wc * v[2]) / area;
+                        filled[i] = true;
+                    }
+                }
+            }
+        }
+        (out, filled)
+    }
+
+    /// Scanline intervals fill exactly the pixels the full test does (values to rounding), on random
+    /// points, on points at pixel centres (edges through pixels) and on a thin sliver.
+    #[test]
+    fn rasterize_matches_the_bounding_box_test() {
+        let (w, h) = (61usize, 47usize);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut sets: Vec<Vec<(f64, f64)>> = Vec::new();
+        for _ in 0..4 {
+            sets.push(
+                (0..40)
+                    .map(|_| (next() * 70.0 - 5.0, next() * 55.0 - 4.0))
+                    .collect(),
+            );
+        }
+        sets.push(
+            (0..30)
+                .map(|_| ((next() * 60.0).round(), (next() * 46.0).round()))
+                .collect(),
+        );
+        sets.push(vec![(0.0, 0.0), (60.0, 0.5), (30.0, 0.2), (10.0, 46.0)]);
+        for pts in sets {
+            let (xs, ys): (Vec<f64>, Vec<f64>) = pts.iter().copied().unzip();
+            let Ok(tri) = triangulate(&xs, &ys) else {
+                continue;
+            };
+            let values: Vec<f64> = (0..xs.len()).map(|i| i as f64 * 0.37 + 1.0).collect();
+            let (mut out, mut filled) = (vec![0.0; w * h], vec![false; w * h]);
+            rasterize(&tri, &values, w, h, &mut out, &mut filled);
+            let (want_out, want_filled) = rasterize_box(&tri, &values, w, h);
+            assert_eq!(filled, want_filled);
+            // The weights are stepped along rows rather than recomputed: values agree to
+            // rounding.
+            for (a, b) in out.iter().zip(&want_out) {
+                assert!((a - b).abs() <= 1e-9 * b.abs().max(1.0), "{a} vs {b}");
+            }
         }
     }
 }
