@@ -409,22 +409,15 @@ fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
     let (w, h) = (input[0].w, input[0].h);
     let n = w * h;
     let (r, g, b) = (&input[0].v[..n], &input[1].v[..n], &input[2].v[..n]);
-    let luma: Vec<f32> = r
-        .iter()
-        .zip(g)
-        .zip(b)
-        .map(|((&r, &g), &b)| 0.299 * r + 0.587 * g + 0.114 * b)
-        .collect();
-    // Saturation: deviation of the channels from the luma.
-    let sat: Vec<f32> = r
-        .iter()
-        .zip(g)
-        .zip(b)
-        .zip(&luma)
-        .map(|(((&r, &g), &b), &l)| {
-            (((r - l).powi(2) + (g - l).powi(2) + (b - l).powi(2)) / 3.0).sqrt()
-        })
-        .collect();
+    // Loops into buffers, not `collect`: `collect` runs in a standard-library function that
+    // is compiled without the target features (see `fuse`).
+    let mut luma = vec![0.0f32; n];
+    let mut sat = vec![0.0f32; n];
+    for ((((l, s), &r), &g), &b) in luma.iter_mut().zip(&mut sat).zip(r).zip(g).zip(b) {
+        *l = 0.299 * r + 0.587 * g + 0.114 * b;
+        // Saturation: deviation of the channels from the luma.
+        *s = (((r - *l).powi(2) + (g - *l).powi(2) + (b - *l).powi(2)) / 3.0).sqrt();
+    }
     let luma = Plane { w, h, v: luma };
     let mut out = Plane { w, h, v: sat };
     let mut lab: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
@@ -600,11 +593,11 @@ pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
         }
         let r = collapse(ld);
         // Rounded per channel (contiguous, so it vectorises), interleaved below.
-        channels[c] =
-            r.v.iter()
-                .zip(&b.v)
-                .map(|(&v, &b)| ((v + b) * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8)
-                .collect();
+        let mut ch = vec![0u8; r.v.len()];
+        for ((o, &v), &b) in ch.iter_mut().zip(&r.v).zip(&b.v) {
+            *o = ((v + b) * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8;
+        }
+        channels[c] = ch;
     }
     let mut out = vec![0u8; px.len()];
     let [r, g, b] = &channels;
