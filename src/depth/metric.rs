@@ -253,6 +253,17 @@ fn triangulate(xs: &[f64], ys: &[f64]) -> Result<Tri, PointsError> {
         .map_err(|e| PointsError::BadParameter(format!("cannot triangulate the points: {e:?}")))
 }
 
+/// Whether a pixel with area-scaled barycentric weights `wt` lies in a triangle of signed
+/// `area`, edges included to within `eps` (≤ 0), so shared edges are never left out.
+#[inline]
+fn inside(area: f64, eps: f64, wt: [f64; 3]) -> bool {
+    if area > 0.0 {
+        wt.iter().all(|&x| x >= eps)
+    } else {
+        wt.iter().all(|&x| x <= -eps)
+    }
+}
+
 /// Fill `out` inside the triangles of `tri` by linear interpolation of `values` (indexed like
 /// the vertices); `filled` marks the pixels written. Pixel centres are at integer coordinates.
 fn rasterize(tri: &Tri, values: &[f64], w: usize, h: usize, out: &mut [f64], filled: &mut [bool]) {
@@ -323,13 +334,8 @@ fn rasterize(tri: &Tri, values: &[f64], w: usize, h: usize, out: &mut [f64], fil
                     wc += dwc;
                 }
                 let wa = area - wb - wc;
-                let inside = if area > 0.0 {
-                    wa >= eps && wb >= eps && wc >= eps
-                } else {
-                    wa <= -eps && wb <= -eps && wc <= -eps
-                };
                 let i = y * w + x;
-                if inside && !filled[i] {
+                if inside(area, eps, [wa, wb, wc]) && !filled[i] {
                     out[i] = (wa * va + wb * vb + wc * vc) / area;
                     filled[i] = true;
                 }
@@ -861,13 +867,8 @@ mod tests {
                     let wb = (fx - pa.x) * (pc.y - pa.y) - (pc.x - pa.x) * (fy - pa.y);
                     let wc = (pb.x - pa.x) * (fy - pa.y) - (fx - pa.x) * (pb.y - pa.y);
                     let wa = area - wb - wc;
-                    let inside = if area > 0.0 {
-                        wa >= eps && wb >= eps && wc >= eps
-                    } else {
-                        wa <= -eps && wb <= -eps && wc <= -eps
-                    };
                     let i = y * w + x;
-                    if inside && !filled[i] {
+                    if inside(area, eps, [wa, wb, wc]) && !filled[i] {
                         out[i] = (wa * v[0] + wb * v[1] + wc * v[2]) / area;
                         filled[i] = true;
                     }

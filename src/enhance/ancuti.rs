@@ -621,6 +621,13 @@ mod tests {
         p
     }
 
+    fn max_abs_diff(a: &Plane, b: &Plane) -> f32 {
+        a.v.iter()
+            .zip(&b.v)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max)
+    }
+
     #[test]
     fn levels_follow_the_short_side() {
         assert_eq!(levels(640, 480), 5);
@@ -637,11 +644,7 @@ mod tests {
             let p = plane(w, h, |x, y| ((x * 7 + y * 13) % 17) as f32 / 17.0);
             let n = levels(w, h).max(3);
             let r = collapse(laplacian_pyramid(p.clone(), n));
-            let err =
-                r.v.iter()
-                    .zip(&p.v)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f32::max);
+            let err = max_abs_diff(&r, &p);
             assert!(err < 1e-5, "{w}×{h}: {err}");
         }
     }
@@ -705,11 +708,7 @@ mod tests {
             let want = plane(w.div_ceil(2), h.div_ceil(2), |x, y| {
                 binomial_at(&p, 2 * x, 2 * y)
             });
-            let err =
-                d.v.iter()
-                    .zip(&want.v)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f32::max);
+            let err = max_abs_diff(&d, &want);
             assert!(err < 1e-5, "down {w}×{h}: {err}");
 
             let mut up = plane(w, h, |x, _| x as f32);
