@@ -135,7 +135,7 @@ fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let (lo64, span) = (f64::from(lo), f64::from(hi) - f64::from(lo));
     let mut rgb = vec![0u8; map.data.len() * 3];
     // Rounding a value clamped to [0, 255] equals clamping the rounded value, so the index is
-    // `round_ties_even(clamp((d − lo)/span·255))`: exact, branch-free, vectorised.
+    // `round_ties_even(clamp((d − lo)/span·255))`: exact, and no libm call per sample.
     for (o, &d) in rgb.chunks_exact_mut(3).zip(&map.data) {
         let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
         let idx = if d.is_finite() && span > 0.0 {

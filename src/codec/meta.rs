@@ -40,7 +40,7 @@ pub enum Png16Scale {
 /// `v.round_ties_even()` for `0 ≤ v < 2⁵²` (NaN stays NaN): adding and removing 2⁵² leaves
 /// no fraction bits, so the addition itself rounds, to nearest with ties to even (IEEE's
 /// default mode). Bit-identical to `round_ties_even`, which on the baseline x86-64 target
-/// (no SSE4.1 `roundsd`) is a libm call per sample; this is two additions and vectorises.
+/// (no SSE4.1 `roundsd`) is a libm call per sample; this is two additions.
 #[inline(always)]
 pub(crate) fn round_ties_even_small(v: f64) -> f64 {
     const SHIFT: f64 = 4_503_599_627_370_496.0; // 2^52
@@ -72,7 +72,7 @@ impl Png16Scale {
     }
 
     /// [`level`](Self::level) of every sample, as big-endian bytes (PNG's order) into `out`
-    /// (two bytes a sample). One branch-free loop, so it vectorises.
+    /// (two bytes a sample), in one loop with no libm call.
     pub fn levels_be(self, data: &[f32], out: &mut [u8]) {
         assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
         match self {

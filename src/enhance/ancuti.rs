@@ -15,7 +15,9 @@
 //! `sqrt(mean_c (C − luma)²)`. Normalised weights `(W_k + δ)/(Σ W + 2δ)`, δ = [`DELTA`], blend
 //! the inputs level by level: `R_l = Σ_k G_l{W̄_k} · L_l{I_k}` over a Gaussian pyramid of the
 //! weights and Laplacian pyramids of the inputs ([`levels`] levels, 5-tap binomial filter,
-//! reflect-101 borders), then the pyramid is collapsed and rounded half up to 8 bits.
+//! reflect-101 borders), then the pyramid is collapsed and rounded half up to 8 bits. With
+//! two inputs this is computed as `I_2 + collapse(G{W̄_1}·L{I_1 − I_2})`, one pyramid per
+//! channel (see [`fuse`]).
 //!
 //! Why each free choice is what it is, and what was measured, is in `docs/enhancement.md`.
 //! Work is on planar `f32` buffers; all loops run over contiguous rows so LLVM vectorises them.
@@ -547,10 +549,11 @@ fn planes_of(px: &[u8], w: usize, h: usize, lut: &[f32; 256]) -> [Plane; 3] {
 ///
 /// Compiled for AVX-512 and AVX2 besides the baseline and chosen at run time
 /// (`multiversion`), with every step inlined into it: the loops are plain Rust that LLVM
-/// vectorises wider where the features are there. Nothing in it runs through a closure that a
-/// standard-library function calls (`array::map`, say): such a closure is compiled apart,
-/// without the features, and was a third of the time. No version reorders an addition or fuses a
-/// multiply-add (Rust never contracts floating-point operations), so all give the same bytes.
+/// vectorises wider where the features are there. Nothing in it runs through a
+/// standard-library function that takes a closure or builds a collection (`array::map`,
+/// `collect`): those are compiled apart, without the features, and were a third of the time.
+/// No version reorders an addition or fuses a multiply-add (Rust never contracts
+/// floating-point operations), so all give the same bytes.
 #[multiversion(targets(
     "x86_64+avx512f+avx512bw+avx512vl+avx512dq+avx2+fma",
     "x86_64+avx2+fma"
