@@ -628,17 +628,6 @@ fn depth_query(d: &DepthFlags, format: Option<String>) -> DepthQuery {
     }
 }
 
-/// Regular files directly in `dir`, by name.
-fn names_in(dir: &Path) -> Result<Vec<String>, Fail> {
-    let entries =
-        std::fs::read_dir(dir).map_err(|e| usage(format!("--gt {}: {e}", dir.display())))?;
-    Ok(entries
-        .flatten()
-        .filter(|e| std::fs::metadata(e.path()).is_ok_and(|m| m.is_file()))
-        .filter_map(|e| e.file_name().to_str().map(str::to_owned))
-        .collect())
-}
-
 async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
     let q = EvaluateQuery {
         align: c.align,
@@ -663,7 +652,10 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
         .iter()
         .filter_map(|j| j.input.path.file_name()?.to_str().map(str::to_owned))
         .collect();
-    let pairing = crate::eval::dataset::pair_by_stem(&names, &names_in(&c.gt)?);
+    let pairing = crate::eval::dataset::pair_by_stem(
+        &names,
+        &super::file_names(&c.gt).map_err(|e| usage(format!("--gt {}: {e}", c.gt.display())))?,
+    );
     let gt_of: std::collections::HashMap<String, String> =
         pairing.pairs.into_iter().map(|p| (p.image, p.gt)).collect();
     let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;

@@ -5,7 +5,7 @@
 //! All the mathematics is `crate::eval`; this file only reads files, runs the pipeline and
 //! prints.
 
-use super::UsageError;
+use super::{UsageError, list};
 use crate::codec::{self, CodecError, DecodeLimits, DepthReadOptions};
 use crate::depth::Convention;
 use crate::depth::metric::PointsMethod;
@@ -272,19 +272,15 @@ fn evaluate_pair<'a>(
     })
 }
 
-/// File names (not paths) of the regular files in `dir`, symbolic links followed (datasets
-/// are often linked in rather than copied).
-fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
-    let mut names = Vec::new();
-    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
-        let entry = entry?;
-        if std::fs::metadata(entry.path()).is_ok_and(|m| m.is_file())
-            && let Some(n) = entry.file_name().to_str()
-        {
-            names.push(n.to_string());
-        }
-    }
-    Ok(names)
+/// Images and ground truth paired: by the ground-truth naming rules when both live in one
+/// folder, by stem otherwise.
+fn pair_dataset(images: &Path, gt: &Path) -> anyhow::Result<dataset::Pairing> {
+    let same_folder = std::fs::canonicalize(images).ok() == std::fs::canonicalize(gt).ok();
+    Ok(if same_folder {
+        dataset::pair_in_one_folder(&list(images)?)
+    } else {
+        dataset::pair_by_stem(&list(images)?, &list(gt)?)
+    })
 }
 
 /// The shared services for `--model`, and the model name to ask the pipeline for:
@@ -323,12 +319,7 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
     } else {
         args.compare.clone()
     };
-    let same_folder = std::fs::canonicalize(images).ok() == std::fs::canonicalize(&args.gt).ok();
-    let pairing = if same_folder {
-        dataset::pair_in_one_folder(&list(images)?)
-    } else {
-        dataset::pair_by_stem(&list(images)?, &list(&args.gt)?)
-    };
+    let pairing = pair_dataset(images, &args.gt)?;
     if pairing.pairs.is_empty() {
         bail!(
             "no image in {} has ground truth in {} (expected e.g. 0003.tiff ↔ 0003_depth.tif, \
@@ -463,12 +454,7 @@ fn run_points_dataset(
     if methods.is_empty() {
         bail!("--points-method lists no method");
     }
-    let same_folder = std::fs::canonicalize(images).ok() == std::fs::canonicalize(&args.gt).ok();
-    let pairing = if same_folder {
-        dataset::pair_in_one_folder(&list(images)?)
-    } else {
-        dataset::pair_by_stem(&list(images)?, &list(&args.gt)?)
-    };
+    let pairing = pair_dataset(images, &args.gt)?;
     if pairing.pairs.is_empty() {
         bail!(
             "no image in {} has ground truth in {}",

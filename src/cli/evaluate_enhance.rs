@@ -5,10 +5,11 @@
 //! The mathematics is `crate::eval::quality`; this file lists folders, decodes and prints.
 
 use super::evaluate::TableFormat;
+use super::list;
 use crate::codec::{DecodeLimits, decode_rgb8};
 use crate::enhance::{EnhanceParams, Method, enhance};
 use crate::eval::quality_dataset::{self, DEFAULT_METHODS, QualityPair};
-use anyhow::{Context, bail};
+use anyhow::bail;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -43,20 +44,6 @@ fn parse_method(s: &str) -> Result<Method, String> {
     s.trim()
         .parse()
         .map_err(|e: crate::enhance::EnhanceError| e.to_string())
-}
-
-/// Names of the regular files in `dir` (symbolic links followed).
-fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
-    let mut names = Vec::new();
-    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
-        let entry = entry?;
-        if std::fs::metadata(entry.path()).is_ok_and(|m| m.is_file())
-            && let Some(n) = entry.file_name().to_str()
-        {
-            names.push(n.to_string());
-        }
-    }
-    Ok(names)
 }
 
 pub fn run(args: EvaluateEnhanceArgs) -> anyhow::Result<()> {

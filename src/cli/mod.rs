@@ -15,6 +15,29 @@ pub mod evaluate_enhance;
 pub mod openapi;
 pub mod serve;
 
+use std::path::Path;
+
+/// Names of the regular files directly in `dir`, symbolic links followed (datasets are often
+/// linked in rather than copied). The dataset commands and the client pair inputs by them.
+pub(crate) fn file_names(dir: &Path) -> std::io::Result<Vec<String>> {
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        if std::fs::metadata(entry.path()).is_ok_and(|m| m.is_file())
+            && let Some(n) = entry.file_name().to_str()
+        {
+            names.push(n.to_string());
+        }
+    }
+    Ok(names)
+}
+
+/// [`file_names`], with the folder named in the error.
+pub(crate) fn list(dir: &Path) -> anyhow::Result<Vec<String>> {
+    use anyhow::Context;
+    file_names(dir).with_context(|| format!("cannot list {}", dir.display()))
+}
+
 #[derive(Debug, Parser)]
 #[command(
     name = "aquadepth",

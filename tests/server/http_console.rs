@@ -52,15 +52,7 @@ async fn the_console_and_its_assets_come_from_the_binary_and_reference_nothing_o
         }
     }
     assert!(total < 200 * 1024, "the console weighs {total} bytes");
-    let page = s
-        .client
-        .get(s.url("/"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let page = s.get_text("/").await;
     for asset in ["/console/console.js", "/console/console.css"] {
         assert!(page.contains(asset), "the page loads {asset}");
     }

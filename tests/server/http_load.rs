@@ -58,15 +58,7 @@ async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
     // Afterwards the server serves normally.
     let res = enhance(&s, png(&scene(32, 32))).await;
     assert_eq!(res.status(), 200);
-    let metrics = s
-        .client
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = s.get_text("/metrics").await;
     assert!(
         metrics.contains("endpoint=\"/enhance\",method=\"POST\",status=\"503\""),
         "{metrics}"

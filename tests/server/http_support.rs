@@ -79,6 +79,18 @@ impl Server {
         format!("{}{}", self.base, path)
     }
 
+    /// The body of `GET path` (no credentials) as text, whatever the status.
+    pub async fn get_text(&self, path: &str) -> String {
+        self.client
+            .get(self.url(path))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap()
+    }
+
     /// `GET /models` (no credentials), which must answer 200, as JSON.
     pub async fn models(&self) -> serde_json::Value {
         let res = self.client.get(self.url("/models")).send().await.unwrap();

@@ -154,15 +154,7 @@ async fn bodies_past_the_memory_budget_get_503_with_retry_after() {
         "every admitted body was given back"
     );
 
-    let metrics = s
-        .client
-        .get(s.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = s.get_text("/metrics").await;
     let line = metrics
         .lines()
         .find(|l| {
