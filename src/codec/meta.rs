@@ -72,33 +72,11 @@ impl Png16Scale {
     }
 
     /// [`level`](Self::level) of every sample, as big-endian bytes (PNG's order) into `out`
-    /// (two bytes a sample), in one loop with no libm call.
+    /// (two bytes a sample).
     pub fn levels_be(self, data: &[f32], out: &mut [u8]) {
         assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
-        match self {
-            Png16Scale::FullScale(max) => {
-                let max = f64::from(max);
-                for (o, &d) in out.chunks_exact_mut(2).zip(data) {
-                    let v = (f64::from(d) / max).clamp(0.0, 1.0) * 65535.0;
-                    let l = if d.is_finite() {
-                        round_ties_even_small(v) as u16
-                    } else {
-                        0
-                    };
-                    o.copy_from_slice(&l.to_be_bytes());
-                }
-            }
-            Png16Scale::PerCount(step) => {
-                for (o, &d) in out.chunks_exact_mut(2).zip(data) {
-                    let v = (f64::from(d) / step).clamp(0.0, 65535.0);
-                    let l = if d.is_finite() {
-                        round_ties_even_small(v) as u16
-                    } else {
-                        0
-                    };
-                    o.copy_from_slice(&l.to_be_bytes());
-                }
-            }
+        for (o, &d) in out.chunks_exact_mut(2).zip(data) {
+            o.copy_from_slice(&self.level(d).to_be_bytes());
         }
     }
 
