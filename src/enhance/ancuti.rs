@@ -63,41 +63,71 @@ impl Plane {
     }
 }
 
+/// Columns per block of [`blur`]'s passes: 64 floats are four AVX-512 registers, so a block's
+/// sum over all taps stays in registers instead of going through memory once per tap.
+const BLUR_BLOCK: usize = 64;
+
 /// Separable blur with the symmetric kernel whose centre-first half is `half`, reflect-101
-/// borders: per output row, the vertical pass into a row buffer, then the horizontal pass,
-/// appended to the output (no intermediate plane, and no zero-filled output to overwrite).
+/// borders: per output row, the vertical pass into a padded row buffer, then the horizontal
+/// pass, appended to the output (no intermediate plane, and no zero-filled output to
+/// overwrite). Both passes run in blocks of [`BLUR_BLOCK`] columns, all taps per block.
 #[inline(always)]
 fn blur(src: &Plane, half: &[f32]) -> Plane {
     let r = half.len() - 1;
     let (w, h) = (src.w, src.h);
     let mut out = Vec::with_capacity(w * h);
-    let mut col = vec![0.0f32; w];
+    let mut pad = vec![0.0f32; w + 2 * r];
     let mut row = vec![0.0f32; w];
-    let mut pad = Vec::with_capacity(w + 2 * r);
+    // Start of the source row at vertical offset `k − r`.
+    let mut at = vec![0usize; 2 * r + 1];
     for y in 0..h {
-        for (o, &c) in col.iter_mut().zip(src.row(y)) {
-            *o = half[0] * c;
+        for (k, a) in at.iter_mut().enumerate() {
+            *a = reflect101(y as isize + k as isize - r as isize, h) * w;
         }
-        for (k, &wk) in half.iter().enumerate().skip(1) {
-            let a = src.row(reflect101(y as isize - k as isize, h));
-            let b = src.row(reflect101(y as isize + k as isize, h));
-            for ((o, &a), &b) in col.iter_mut().zip(a).zip(b) {
-                *o += wk * (a + b);
-            }
+        taps(&src.v, &at, half, &mut pad[r..r + w]);
+        for i in 0..r {
+            pad[i] = pad[r + reflect101(i as isize - r as isize, w)];
+            pad[r + w + i] = pad[r + reflect101((w + i) as isize, w)];
         }
-        pad_row(&col, r, &mut pad);
-        for (o, &c) in row.iter_mut().zip(&pad[r..r + w]) {
-            *o = half[0] * c;
+        // The horizontal taps are the same sum over shifted windows of `pad`.
+        for (k, a) in at.iter_mut().enumerate() {
+            *a = k;
         }
-        for (k, &wk) in half.iter().enumerate().skip(1) {
-            let (a, b) = (&pad[r - k..r - k + w], &pad[r + k..r + k + w]);
-            for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
-                *o += wk * (a + b);
-            }
-        }
+        taps(&pad, &at, half, &mut row);
         out.extend_from_slice(&row);
     }
     Plane { w, h, v: out }
+}
+
+/// `out[x] = half[0]·v[at[r] + x] + Σ_k half[k]·(v[at[r − k] + x] + v[at[r + k] + x])`.
+#[inline(always)]
+fn taps(v: &[f32], at: &[usize], half: &[f32], out: &mut [f32]) {
+    let r = half.len() - 1;
+    let w = out.len();
+    let mut x0 = 0;
+    while x0 + BLUR_BLOCK <= w {
+        let mut acc = [0.0f32; BLUR_BLOCK];
+        let c = &v[at[r] + x0..at[r] + x0 + BLUR_BLOCK];
+        for i in 0..BLUR_BLOCK {
+            acc[i] = half[0] * c[i];
+        }
+        for (k, &wk) in half.iter().enumerate().skip(1) {
+            let a = &v[at[r - k] + x0..at[r - k] + x0 + BLUR_BLOCK];
+            let b = &v[at[r + k] + x0..at[r + k] + x0 + BLUR_BLOCK];
+            for i in 0..BLUR_BLOCK {
+                acc[i] += wk * (a[i] + b[i]);
+            }
+        }
+        out[x0..x0 + BLUR_BLOCK].copy_from_slice(&acc);
+        x0 += BLUR_BLOCK;
+    }
+    for (x, o) in out.iter_mut().enumerate().skip(x0) {
+        let mut acc = half[0] * v[at[r] + x];
+        for (k, &wk) in half.iter().enumerate().skip(1) {
+            acc += wk * (v[at[r - k] + x] + v[at[r + k] + x]);
+        }
+        *o = acc;
+    }
 }
 
 /// Half of the 5-tap binomial kernel `[1, 4, 6, 4, 1]/16`, centre first.
@@ -230,163 +260,110 @@ fn collapse(mut levels: Vec<Plane>) -> Plane {
 
 // ---- weights ----------------------------------------------------------------------------
 
-/// Samples of the lookup tables of the weight maps over [0, 1].
-const LUT_STEPS: usize = 4096;
+// CIELab by arithmetic only: `powf`/`cbrt` from libm are calls LLVM cannot vectorise, lookup
+// tables turn into gathers (16 ns a pixel for the conversion), and a division costs as much as
+// a dozen multiplications. The two powers are Newton iterations for an inverse root from a
+// bit-level first guess (the trick of the fast inverse square root): multiplications only,
+// and they vectorise. Their error bounds are checked by tests.
 
-/// Tables for CIELab: sRGB decoding and the Lab `f(t)`, both sampled over [0, 1] and read with
-/// linear interpolation (a weight map needs ~1e−5, not libm's `powf`/`cbrt` per sample).
-/// Fixed-size tables, so reads clamped to `LUT_STEPS` need no bounds checks.
-struct LabTables {
-    linear: Box<Table>,
-    f: Box<Table>,
+/// `y^2.4 = (y·y^(−1/5))³` for `y ∈ [0.05, 1]`: the bit-level first guess of `y^(−1/5)`
+/// (relative error < 4 %), three Newton steps `r ← r·(6 − y·r⁵)/5` (no division), then the
+/// cube; relative error < 1e−6.
+#[inline(always)]
+fn pow_2_4(y: f32) -> f32 {
+    let mut r = f32::from_bits(0x4c2b_ac71_u32.wrapping_sub(y.to_bits() / 5));
+    for _ in 0..3 {
+        let r2 = r * r;
+        r *= 6.0 / 5.0 - (1.0 / 5.0) * y * (r2 * r2 * r);
+    }
+    let p = y * r;
+    p * p * p
 }
 
-/// `LUT_STEPS + 1` samples and a copy of the last, read as `table[i]`, `table[i + 1]`, in an
-/// array of a power-of-two length so that a masked index needs no bounds check (the rest is
-/// padding).
-type Table = [f32; TABLE_LEN];
-const TABLE_LEN: usize = (LUT_STEPS + 2).next_power_of_two();
+/// sRGB decoding of `c`, clamped to [0, 1] first (NaN to 0).
+#[inline(always)]
+#[expect(clippy::manual_clamp, reason = "clamp keeps NaN; max/min map it to 0")]
+fn srgb_linear(c: f32) -> f32 {
+    let c = c.max(0.0).min(1.0);
+    // The power is computed for every lane (no branch), on an argument kept in its range.
+    let p = pow_2_4(((c + 0.055) * (1.0 / 1.055)).max(0.05));
+    if c > 0.04045 { p } else { c * (1.0 / 12.92) }
+}
 
-impl LabTables {
-    /// The tables, computed once per process (8 194 `powf`/`cbrt` calls).
-    fn get() -> &'static LabTables {
-        static TABLES: std::sync::OnceLock<LabTables> = std::sync::OnceLock::new();
-        TABLES.get_or_init(LabTables::new)
+/// `∛x` for `x ∈ [0.008, 2]`: the bit-level first guess of `x^(−1/3)` (relative error
+/// < 4 %), three Newton steps `r ← r·(4 − x·r³)/3` (no division; < 5e−7), then `x·r²`.
+#[inline(always)]
+fn cbrt_fast(x: f32) -> f32 {
+    let mut r = f32::from_bits(0x54a2_fa8c_u32.wrapping_sub(x.to_bits() / 3));
+    for _ in 0..3 {
+        r *= 4.0 / 3.0 - (1.0 / 3.0) * x * (r * r * r);
     }
+    x * (r * r)
+}
 
-    fn new() -> Self {
-        let grid = |g: &dyn Fn(f64) -> f64| -> Box<Table> {
-            let mut t = Box::new([0.0f32; TABLE_LEN]);
-            for (i, v) in t.iter_mut().take(LUT_STEPS + 2).enumerate() {
-                *v = g((i as f64 / LUT_STEPS as f64).min(1.0)) as f32;
+/// The CIELab `f(t)`: `∛t` above 0.008856, the linear toe below.
+#[inline(always)]
+fn lab_f(t: f32) -> f32 {
+    let root = cbrt_fast(t.clamp(0.008, 2.0));
+    if t > 0.008856 {
+        root
+    } else {
+        7.787 * t + 16.0 / 116.0
+    }
+}
+
+/// Pixels per block of [`lab`] (its scratch arrays live on the stack).
+const LAB_BLOCK: usize = 256;
+
+/// CIELab (D65, 2°; L in 0..100) of sRGB planes with channels in [0, 1] (clamped; NaN to 0),
+/// into `out`; with `decoded`, `rgb` holds linear values already (no sRGB decoding). Worked in blocks of one step per plane: with the three channels of a pixel in
+/// one loop body, LLVM packs the three into one vector per pixel and vectorises nothing
+/// across pixels (22 ns a pixel); plane by plane, every pass runs at the full vector width.
+#[inline(always)]
+fn lab(rgb: [&[f32]; 3], decoded: bool, out: [&mut [f32]; 3]) {
+    let n = rgb[0].len();
+    assert!(rgb.iter().all(|c| c.len() == n) && out.iter().all(|c| c.len() == n));
+    let [o0, o1, o2] = out;
+    let mut lin = [[0.0f32; LAB_BLOCK]; 3];
+    let mut f = [[0.0f32; LAB_BLOCK]; 3];
+    for start in (0..n).step_by(LAB_BLOCK) {
+        let end = (start + LAB_BLOCK).min(n);
+        let len = end - start;
+        for (lin, src) in lin.iter_mut().zip(rgb) {
+            if decoded {
+                lin[..len].copy_from_slice(&src[start..end]);
+            } else {
+                for (d, &s) in lin[..len].iter_mut().zip(&src[start..end]) {
+                    *d = srgb_linear(s);
+                }
             }
-            t
-        };
-        LabTables {
-            linear: grid(&|c| {
-                if c > 0.04045 {
-                    ((c + 0.055) / 1.055).powf(2.4)
-                } else {
-                    c / 12.92
-                }
-            }),
-            f: grid(&|t| {
-                if t > 0.008856 {
-                    t.cbrt()
-                } else {
-                    7.787 * t + 16.0 / 116.0
-                }
-            }),
         }
-    }
-
-    /// Where `v` falls in a table: the sample index and the fraction past it. `max`/`min`
-    /// rather than `clamp` so NaN maps to 0 and the conversion needs no NaN test.
-    #[inline(always)]
-    #[expect(clippy::manual_clamp, reason = "clamp keeps NaN; max/min map it to 0")]
-    fn locate(v: f32) -> (usize, f32) {
-        let x = v.max(0.0).min(1.0) * LUT_STEPS as f32;
-        let i = (x as i32).clamp(0, LUT_STEPS as i32);
-        (i as usize, x - i as f32)
-    }
-
-    #[cfg(test)]
-    fn read(table: &Table, v: f32) -> f32 {
-        let (i, t) = Self::locate(v);
-        table[i] + t * (table[i + 1] - table[i])
-    }
-
-    #[inline(always)]
-    fn xyz(r: f32, g: f32, b: f32) -> [f32; 3] {
-        [
-            (0.412453 * r + 0.357580 * g + 0.180423 * b) / 0.95047,
-            0.212671 * r + 0.715160 * g + 0.072169 * b,
-            (0.019334 * r + 0.119193 * g + 0.950227 * b) / 1.08883,
-        ]
-    }
-
-    /// CIELab of a linear-range RGB sample in [0, 1] (D65, 2°; L in 0..100).
-    #[cfg(test)]
-    fn lab(&self, r: f32, g: f32, b: f32) -> [f32; 3] {
-        let (r, g, b) = (
-            Self::read(&self.linear, r),
-            Self::read(&self.linear, g),
-            Self::read(&self.linear, b),
+        let [r, g, b] = &lin;
+        let [fx, fy, fz] = &mut f;
+        for k in 0..len {
+            fx[k] = (0.412453 * r[k] + 0.357580 * g[k] + 0.180423 * b[k]) * (1.0 / 0.95047);
+        }
+        for k in 0..len {
+            fy[k] = 0.212671 * r[k] + 0.715160 * g[k] + 0.072169 * b[k];
+        }
+        for k in 0..len {
+            fz[k] = (0.019334 * r[k] + 0.119193 * g[k] + 0.950227 * b[k]) * (1.0 / 1.08883);
+        }
+        for f in f.iter_mut() {
+            for v in f[..len].iter_mut() {
+                *v = lab_f(*v);
+            }
+        }
+        let [fx, fy, fz] = &f;
+        let (o0, o1, o2) = (
+            &mut o0[start..end],
+            &mut o1[start..end],
+            &mut o2[start..end],
         );
-        let [x, y, z] = Self::xyz(r, g, b);
-        let (fx, fy, fz) = (
-            Self::read(&self.f, x),
-            Self::read(&self.f, y),
-            Self::read(&self.f, z),
-        );
-        [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
-    }
-
-    /// [`lab`](Self::lab) of up to [`LAB_BLOCK`] pixels (`rgb` and `out` planes of one
-    /// length), the same arithmetic in passes: the arithmetic passes vectorise, the table
-    /// loads run as plain loads between them. In one loop per pixel LLVM vectorised none of
-    /// it (24 ns a pixel).
-    #[inline(always)]
-    fn lab_block(&self, rgb: [&[f32]; 3], out: [&mut [f32]; 3]) {
-        let n = rgb[0].len();
-        assert!(n <= LAB_BLOCK && rgb.iter().all(|c| c.len() == n));
-        let mut idx = [[0usize; LAB_BLOCK]; 3];
-        let mut frac = [[0.0f32; LAB_BLOCK]; 3];
-        let mut val = [[0.0f32; LAB_BLOCK]; 3];
-        locate_block(rgb, &mut idx, &mut frac);
-        read_block(&self.linear, n, &idx, &frac, &mut val);
-        let mut xyz = [[0.0f32; LAB_BLOCK]; 3];
-        for k in 0..n {
-            let p = Self::xyz(val[0][k], val[1][k], val[2][k]);
-            (xyz[0][k], xyz[1][k], xyz[2][k]) = (p[0], p[1], p[2]);
-        }
-        locate_block(
-            [&xyz[0][..n], &xyz[1][..n], &xyz[2][..n]],
-            &mut idx,
-            &mut frac,
-        );
-        read_block(&self.f, n, &idx, &frac, &mut val);
-        let [l, a, b] = out;
-        for k in 0..n {
-            let (fx, fy, fz) = (val[0][k], val[1][k], val[2][k]);
-            l[k] = 116.0 * fy - 16.0;
-            a[k] = 500.0 * (fx - fy);
-            b[k] = 200.0 * (fy - fz);
-        }
-    }
-}
-
-/// Pixels per block of [`LabTables::lab_block`] (its scratch arrays live on the stack).
-const LAB_BLOCK: usize = 64;
-
-/// Block scratch: one array per channel.
-type Block<T> = [[T; LAB_BLOCK]; 3];
-
-// Plain functions rather than closures: a closure inside an inlined function was compiled
-// apart, without the caller's target features.
-#[inline(always)]
-fn locate_block(src: [&[f32]; 3], idx: &mut Block<usize>, frac: &mut Block<f32>) {
-    for c in 0..3 {
-        for (k, &v) in src[c].iter().enumerate() {
-            (idx[c][k], frac[c][k]) = LabTables::locate(v);
-        }
-    }
-}
-
-#[inline(always)]
-fn read_block(
-    table: &Table,
-    n: usize,
-    idx: &Block<usize>,
-    frac: &Block<f32>,
-    val: &mut Block<f32>,
-) {
-    for c in 0..3 {
-        for k in 0..n {
-            // `locate` keeps i ≤ LUT_STEPS; the masks only spare the bounds checks.
-            let i = idx[c][k];
-            let (t0, t1) = (table[i & (TABLE_LEN - 1)], table[(i + 1) & (TABLE_LEN - 1)]);
-            val[c][k] = t0 + frac[c][k] * (t1 - t0);
+        for k in 0..len {
+            o0[k] = 116.0 * fy[k] - 16.0;
+            o1[k] = 500.0 * (fx[k] - fy[k]);
+            o2[k] = 200.0 * (fy[k] - fz[k]);
         }
     }
 }
@@ -405,9 +382,10 @@ fn sum(v: &[f32]) -> f64 {
     acc.iter().sum::<f64>() + tail
 }
 
-/// `W_L + W_S + W_Sat` of one input.
+/// `W_L + W_S + W_Sat` of one input; `linear`, when given, is the input sRGB-decoded (the
+/// saliency's Lab conversion then starts from it).
 #[inline(always)]
-fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
+fn weight(input: &[Plane; 3], linear: Option<&[Plane; 3]>) -> Plane {
     let (w, h) = (input[0].w, input[0].h);
     let n = w * h;
     let (r, g, b) = (&input[0].v[..n], &input[1].v[..n], &input[2].v[..n]);
@@ -422,30 +400,15 @@ fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
     }
     let luma = Plane { w, h, v: luma };
     let mut out = Plane { w, h, v: sat };
-    let mut lab: [Vec<f32>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
-    let mut block = [[0.0f32; LAB_BLOCK]; 3];
-    for (start, end) in (0..n)
-        .step_by(LAB_BLOCK)
-        .map(|s| (s, (s + LAB_BLOCK).min(n)))
+    let mut lab = [Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
     {
-        let len = end - start;
-        {
-            let [b0, b1, b2] = &mut block;
-            tables.lab_block(
-                [&r[start..end], &g[start..end], &b[start..end]],
-                [&mut b0[..len], &mut b1[..len], &mut b2[..len]],
-            );
-        }
-        for (l, b) in lab.iter_mut().zip(&block) {
-            l.extend_from_slice(&b[..len]);
+        let [l0, l1, l2] = &mut lab;
+        let out = [&mut l0.v[..], &mut l1.v[..], &mut l2.v[..]];
+        match linear {
+            Some([lr, lg, lb]) => self::lab([&lr.v, &lg.v, &lb.v], true, out),
+            None => self::lab([r, g, b], false, out),
         }
     }
-    let [l0, l1, l2] = lab;
-    let lab = [
-        Plane { w, h, v: l0 },
-        Plane { w, h, v: l1 },
-        Plane { w, h, v: l2 },
-    ];
     let sum = [sum(&lab[0].v), sum(&lab[1].v), sum(&lab[2].v)];
     let mean = sum.map(|s| (s / n as f64) as f32);
     let [b0, b1, b2] = [
@@ -463,10 +426,13 @@ fn weight(input: &[Plane; 3], tables: &LabTables) -> Plane {
         let up = luma.row(reflect101(y as isize - 1, h));
         let down = luma.row(reflect101(y as isize + 1, h));
         pad_row(luma.row(y), 1, &mut pad);
+        let (left, centre, right) = (&pad[..w], &pad[1..w + 1], &pad[2..w + 2]);
         let o = &mut out.v[y * w..(y + 1) * w];
-        for (x, o) in o.iter_mut().enumerate() {
-            let p = &pad[x..x + 3];
-            *o += (up[x] + down[x] + p[0] + p[2] - 4.0 * p[1]).abs();
+        // Zipped slices rather than `pad[x..x + 3]`: no bounds test per pixel, so it vectorises.
+        for (((((o, &u), &d), &l), &c), &r) in
+            o.iter_mut().zip(up).zip(down).zip(left).zip(centre).zip(right)
+        {
+            *o += (u + d + l + r - 4.0 * c).abs();
         }
     }
     out
@@ -512,9 +478,11 @@ fn min_max(v: &[f32]) -> (f32, f32) {
     let mut hi = [f32::NEG_INFINITY; 16];
     let mut chunks = v.chunks_exact(16);
     for c in &mut chunks {
+        // Comparisons, not `f32::min`/`max`: their NaN rule costs extra instructions per lane
+        // (the values here are finite).
         for k in 0..16 {
-            lo[k] = lo[k].min(c[k]);
-            hi[k] = hi[k].max(c[k]);
+            lo[k] = if c[k] < lo[k] { c[k] } else { lo[k] };
+            hi[k] = if c[k] > hi[k] { c[k] } else { hi[k] };
         }
     }
     let fold = |a: f32, &x: &f32| a.min(x);
@@ -528,6 +496,16 @@ fn min_max(v: &[f32]) -> (f32, f32) {
         .chain(&hi)
         .fold(f32::NEG_INFINITY, |a, &x| a.max(x));
     (lo, hi)
+}
+
+/// `x` clamped to [0, 255] (NaN to 0) as `u8`, for an `x` with no fraction. Read from the bits
+/// of `x + 2^23` rather than cast with `as u8`: that cast saturates, which LLVM does one lane
+/// at a time (it was a tenth of the method's time).
+#[inline(always)]
+#[expect(clippy::manual_clamp, reason = "clamp keeps NaN; max/min map it to 0")]
+fn to_u8(x: f32) -> u8 {
+    const SHIFTER: f32 = 8_388_608.0;
+    ((x.max(0.0).min(255.0) + SHIFTER).to_bits() & 0xff) as u8
 }
 
 /// Channel planes of interleaved RGB samples `px` through a 256-entry table.
@@ -564,12 +542,22 @@ pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
     let gamma: [f32; 256] =
         std::array::from_fn(|i| (i as f64 / 255.0).powf(f64::from(GAMMA)) as f32);
     let unit: [f32; 256] = std::array::from_fn(|i| i as f32 / 255.0);
+    let gamma_linear: [f32; 256] = std::array::from_fn(|i| {
+        let c = (i as f64 / 255.0).powf(f64::from(GAMMA));
+        (if c > 0.04045 {
+            ((c + 0.055) / 1.055).powf(2.4)
+        } else {
+            c / 12.92
+        }) as f32
+    });
     let input1 = planes_of(px, w, h, &gamma);
     let input2 = sharpened(planes_of(px, w, h, &unit), sigma);
 
-    let tables = LabTables::get();
-    let w1 = weight(&input1, tables);
-    let w2 = weight(&input2, tables);
+    // Input 1 takes 256 values per channel, so its sRGB decoding is a table too.
+    let linear1 = planes_of(px, w, h, &gamma_linear);
+    let w1 = weight(&input1, Some(&linear1));
+    drop(linear1);
+    let w2 = weight(&input2, None);
     // Normalised weight of input 1; input 2's is its complement, at every pyramid level too
     // (the binomial filter is linear and keeps constants).
     let mut wn = w1;
@@ -598,7 +586,7 @@ pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
         // Rounded per channel (contiguous, so it vectorises), interleaved below.
         let mut ch = vec![0u8; r.v.len()];
         for ((o, &v), &b) in ch.iter_mut().zip(&r.v).zip(&b.v) {
-            *o = ((v + b) * 255.0 + 0.5).floor().clamp(0.0, 255.0) as u8;
+            *o = to_u8(((v + b) * 255.0 + 0.5).floor());
         }
         channels[c] = ch;
     }
@@ -745,8 +733,8 @@ mod tests {
         };
         let i1 = planes(&|v| (f64::from(v) / 255.0).powf(f64::from(GAMMA)) as f32);
         let i2 = sharpened(planes(&|v| f32::from(v) / 255.0), 1.5);
-        let t = LabTables::new();
-        let (w1, w2) = (weight(&i1, &t), weight(&i2, &t));
+        // Input 1's weight from its sRGB values by arithmetic (`fuse` reads a table).
+        let (w1, w2) = (weight(&i1, None), weight(&i2, None));
         let mut wn = w1;
         for (a, &b) in wn.v.iter_mut().zip(&w2.v) {
             *a = (*a + DELTA) / (*a + b + 2.0 * DELTA);
@@ -784,52 +772,148 @@ mod tests {
         assert!(max_diff <= 1, "{max_diff}");
     }
 
-    /// The blocked conversion is the per-pixel one, bit for bit, on every block length.
+    /// The blocked separable blur is the 2-D convolution with reflect-101 borders, on widths
+    /// below, at and above the block size (full blocks and the tail).
     #[test]
-    fn lab_blocks_equal_per_pixel_lab() {
-        let t = LabTables::new();
-        let mut x = 0.3f32;
-        let mut next = || {
-            x = (x * 97.13 + 0.219).fract();
-            x * 1.2 - 0.1 // a little outside [0, 1] too, as a sharpened input can be
-        };
-        for n in [1usize, 7, 63, 64] {
-            let rgb: [Vec<f32>; 3] = std::array::from_fn(|_| (0..n).map(|_| next()).collect());
-            let mut out = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
-            {
-                let [a, b, c] = &mut out;
-                t.lab_block([&rgb[0], &rgb[1], &rgb[2]], [a, b, c]);
-            }
-            for k in 0..n {
-                let want = t.lab(rgb[0][k], rgb[1][k], rgb[2][k]);
-                let got = [out[0][k], out[1][k], out[2][k]];
-                assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "{n}: {k}");
+    fn blur_is_the_reflected_convolution() {
+        let gauss = gaussian_kernel(2.0);
+        let half = &gauss[gauss.len() / 2..];
+        for (w, h) in [(5usize, 4usize), (BLUR_BLOCK, 9), (2 * BLUR_BLOCK + 13, 20)] {
+            let p = plane(w, h, |x, y| ((x * 7 + y * 13) % 17) as f32 / 17.0);
+            for k in [&BINOMIAL[..], half] {
+                let r = k.len() as isize - 1;
+                let got = blur(&p, k);
+                let mut err = 0.0f32;
+                for y in 0..h {
+                    for x in 0..w {
+                        let mut want = 0.0f64;
+                        for dy in -r..=r {
+                            for dx in -r..=r {
+                                let (sx, sy) = (
+                                    reflect101(x as isize + dx, w),
+                                    reflect101(y as isize + dy, h),
+                                );
+                                let wk = f64::from(k[dx.unsigned_abs()] * k[dy.unsigned_abs()]);
+                                want += wk * f64::from(p.v[sy * w + sx]);
+                            }
+                        }
+                        err = err.max((got.v[y * w + x] - want as f32).abs());
+                    }
+                }
+                assert!(err < 1e-5, "{w}×{h}, {} taps: {err}", 2 * r + 1);
             }
         }
     }
 
     #[test]
-    fn lab_tables_agree_with_the_exact_conversion() {
-        let t = LabTables::new();
+    fn fast_powers_stay_within_their_bounds() {
+        let mut worst = (0.0f64, 0.0f64);
+        for i in 0..=200_000 {
+            let x = 0.008 + (2.0 - 0.008) * f64::from(i) / 200_000.0;
+            let got = f64::from(cbrt_fast(x as f32));
+            worst.0 = worst.0.max((got / (x as f32 as f64).cbrt() - 1.0).abs());
+            let y = 0.05 + 0.95 * f64::from(i) / 200_000.0;
+            let got = f64::from(pow_2_4(y as f32));
+            worst.1 = worst.1.max((got / (y as f32 as f64).powf(2.4) - 1.0).abs());
+        }
+        assert!(worst.0 < 5e-7 && worst.1 < 1e-6, "{worst:?}");
+    }
+
+    #[test]
+    fn srgb_decoding_matches_the_standard_curve_and_maps_nan_to_zero() {
+        for i in 0..=255u8 {
+            let c = f64::from(i) / 255.0;
+            let want = if c > 0.04045 {
+                ((c + 0.055) / 1.055).powf(2.4)
+            } else {
+                c / 12.92
+            };
+            let got = f64::from(srgb_linear(c as f32));
+            assert!((got - want).abs() < 2e-6, "{i}: {got} vs {want}");
+        }
+        assert_eq!(srgb_linear(f32::NAN), 0.0);
+        assert_eq!(srgb_linear(-0.5), 0.0);
+        assert!((srgb_linear(1.5) - 1.0).abs() < 1e-6);
+    }
+
+    /// The planar conversion against the exact one, on every pixel of lengths around the
+    /// block size (so the partial last block is covered), from sRGB and from linear values.
+    #[test]
+    fn lab_planes_agree_with_the_exact_conversion() {
         let lut = crate::eval::quality::srgb_table();
-        for p in [
-            [0u8, 0, 0],
-            [255, 255, 255],
-            [12, 200, 99],
-            [250, 3, 128],
-            [1, 1, 2],
+        for n in [
+            1usize,
+            7,
+            LAB_BLOCK - 1,
+            LAB_BLOCK,
+            LAB_BLOCK + 1,
+            3 * LAB_BLOCK + 5,
         ] {
-            let exact = crate::eval::quality::lab_of(p, &lut);
-            let got = t.lab(
-                f32::from(p[0]) / 255.0,
-                f32::from(p[1]) / 255.0,
-                f32::from(p[2]) / 255.0,
-            );
-            for k in 0..3 {
-                assert!(
-                    (f64::from(got[k]) - exact[k]).abs() < 0.02,
-                    "{p:?}: {got:?} vs {exact:?}"
-                );
+            let px: Vec<[u8; 3]> = (0..n)
+                .map(|i| {
+                    [
+                        (i * 37 % 256) as u8,
+                        (i * 101 % 256) as u8,
+                        (255 - i * 7 % 256) as u8,
+                    ]
+                })
+                .collect();
+            let rgb: [Vec<f32>; 3] =
+                std::array::from_fn(|c| px.iter().map(|p| f32::from(p[c]) / 255.0).collect());
+            let linear: [Vec<f32>; 3] =
+                std::array::from_fn(|c| px.iter().map(|p| lut[usize::from(p[c])] as f32).collect());
+            for (src, decoded) in [(&rgb, false), (&linear, true)] {
+                let mut out = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
+                {
+                    let [a, b, c] = &mut out;
+                    lab([&src[0], &src[1], &src[2]], decoded, [a, b, c]);
+                }
+                for (k, p) in px.iter().enumerate() {
+                    let exact = crate::eval::quality::lab_of(*p, &lut);
+                    for c in 0..3 {
+                        let got = f64::from(out[c][k]);
+                        assert!(
+                            (got - exact[c]).abs() < 2e-3,
+                            "{n} {decoded} {p:?}: {c}: {got} vs {}",
+                            exact[c]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn to_u8_clamps_and_maps_nan_to_zero() {
+        for (x, want) in [
+            (-3.0f32, 0u8),
+            (0.0, 0),
+            (12.0, 12),
+            (254.0, 254),
+            (255.0, 255),
+            (300.0, 255),
+            (f32::INFINITY, 255),
+            (f32::NEG_INFINITY, 0),
+            (f32::NAN, 0),
+        ] {
+            assert_eq!(to_u8(x), want, "{x}");
+        }
+    }
+
+    #[test]
+    fn min_max_finds_the_extremes_in_any_lane_and_the_tail() {
+        for n in [1usize, 15, 16, 17, 100] {
+            for at in [0, n / 2, n - 1] {
+                let mut v: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
+                v[at] = 5.0;
+                let lo_at = (at + 1) % n;
+                if lo_at != at {
+                    v[lo_at] = -5.0;
+                }
+                let (lo, hi) = min_max(&v);
+                assert_eq!(hi, 5.0, "{n} {at}");
+                let want_lo = v.iter().copied().fold(f32::INFINITY, f32::min);
+                assert_eq!(lo, want_lo, "{n} {at}");
             }
         }
     }
