@@ -16,13 +16,22 @@
 //!      smallest median absolute error wins, ties to the smaller. So the relative map shapes
 //!      the result exactly as much as it predicts held-out points (on FLSea it mostly does
 //!      not, and `b = 0`);
-//!   3. outlier rejection, [`REJECT_ROUNDS`] rounds, per input reading (two readings at one
-//!      pixel are judged separately): a vertex's prediction is a Huber-weighted
-//!      plane fit (3 IRLS steps) of `v` over up to [`NEIGHBOURS`] nearest kept points among
-//!      its 1- and 2-ring Delaunay neighbours; residual `r`; threshold
-//!      `τ = max(REJECT_SIGMAS·1.4826·MAD(r), REJECT_FLOOR)`; a point is rejected when
-//!      `|r| > τ` and fewer than [`REJECT_SUPPORT`] of those neighbours lie within `τ` of it
-//!      (so a point at a real depth edge, which agrees with its own side, is kept);
+//!   3. outlier rejection, up to [`REJECT_ROUNDS`] rounds (until nothing changes), per input
+//!      reading (two readings at one pixel are judged separately), every reading re-judged
+//!      each round against the points kept by the last: a vertex's prediction is a
+//!      Huber-weighted plane fit (3 IRLS steps) of `v` over up to [`NEIGHBOURS`] nearest kept
+//!      points among its 1- and 2-ring Delaunay neighbours; residual `r`; threshold
+//!      `τ = max(REJECT_SIGMAS·1.4826·MAD(r), REJECT_FLOOR)`. A reading with `|r| > τ` is a
+//!      suspect; it is rejected unless
+//!      - a kept direct (1-ring) neighbour is a worse suspect: then it keeps its state this
+//!        round, because that neighbour may be what pulls its prediction off (it is judged
+//!        again once the worse one is out), or
+//!      - at least [`REJECT_SUPPORT`] kept direct neighbours `j` *carry* to it: `v_j` plus
+//!        `j`'s own fitted plane slope times the offset, that slope term held within `±τ`,
+//!        lies within `τ` of its `v`. A point at a real depth edge agrees with the planes
+//!        of its own side and is kept; a gross outlier agrees with none, even on a steep
+//!        slope where its value happens to equal a point one or two columns away (plain
+//!        value agreement, or agreement anywhere in the 2-ring, would let it through);
 //!   4. densification of the residual `v` of the kept points: linear over their Delaunay
 //!      triangles inside the hull; outside, a weighted plane fit of the [`EXTRAP_K`] nearest
 //!      points (weights `1/(dist + EXTRAP_OFFSET·L)²` with `L = 0.0874·diagonal`, ridge [`EXTRAP_RIDGE`] on the slopes)
@@ -52,14 +61,16 @@ pub const GLOBAL_CAP_FACTOR: f64 = 2.0;
 pub const PRIOR_WEIGHTS: [f64; 4] = [0.0, 0.25, 0.5, 1.0];
 /// `robust`: neighbours of a point's leave-one-out prediction.
 pub const NEIGHBOURS: usize = 10;
-/// `robust`: rejection rounds (each on the points kept by the previous one).
-pub const REJECT_ROUNDS: usize = 3;
+/// `robust`: most rejection rounds (each on the points kept by the previous one; it stops
+/// early when nothing changes). Suspects next to a worse suspect wait a round, so clustered
+/// outliers need several.
+pub const REJECT_ROUNDS: usize = 6;
 /// `robust`: threshold in robust standard deviations of the residuals.
 pub const REJECT_SIGMAS: f64 = 3.0;
 /// `robust`: smallest threshold in log depth (≈ ±16 %): clean points are never rejected for
 /// residuals smaller than the scene's own roughness.
 pub const REJECT_FLOOR: f64 = 0.15;
-/// `robust`: neighbours within the threshold that keep a point anyway.
+/// `robust`: direct (1-ring) neighbours agreeing within the threshold that keep a point anyway.
 pub const REJECT_SUPPORT: usize = 2;
 /// `robust`: fewer points than this skip the rejection (nothing to vote with).
 pub const REJECT_MIN_POINTS: usize = 6;
@@ -423,15 +434,15 @@ fn global(relative: &DepthMap, points: &[MapPoint]) -> Result<MetricDepth, Point
     })
 }
 
-/// Neighbour lists (1- and 2-ring) of every vertex.
-fn rings(tri: &Tri, n: usize) -> Vec<Vec<usize>> {
+/// Neighbour lists of every vertex: its 1-ring, and its 1- and 2-ring together.
+fn rings(tri: &Tri, n: usize) -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
     let one: Vec<Vec<usize>> = (0..n)
         .map(|i| {
             let v = tri.vertex(spade::handles::FixedVertexHandle::from_index(i));
             v.out_edges().map(|e| e.to().fix().index()).collect()
         })
         .collect();
-    (0..n)
+    let two = (0..n)
         .map(|i| {
             let mut r: Vec<usize> = one[i].clone();
             for &j in &one[i] {
@@ -441,7 +452,8 @@ fn rings(tri: &Tri, n: usize) -> Vec<Vec<usize>> {
             r.dedup();
             r
         })
-        .collect()
+        .collect();
+    (one, two)
 }
 
 /// Weighted least-squares plane `v ≈ c0 + c1·dx + c2·dy` around (0, 0) with `ridge` added to
@@ -509,7 +521,8 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Leave-one-out prediction of `v[i]` from its nearest kept ring neighbours: a Huber-weighted
-/// plane fit. Returns the prediction and the neighbours used (None with fewer than 3).
+/// plane fit. Returns the plane `[value at i, slope x, slope y]` (slopes per neighbourhood
+/// scale), None with fewer than 3 neighbours.
 fn predict_loo(
     i: usize,
     m: &Merged,
@@ -518,7 +531,7 @@ fn predict_loo(
     keep: &[bool],
     scale: f64,
     nb: &mut Vec<(f64, usize)>,
-) -> Option<f64> {
+) -> Option<[f64; 3]> {
     nb.clear();
     nb.extend(ring.iter().filter(|&&j| keep[j]).map(|&j| {
         let (dx, dy) = (m.x[j] - m.x[i], m.y[j] - m.y[i]);
@@ -569,7 +582,7 @@ fn predict_loo(
             None => break,
         }
     }
-    Some(c[0])
+    Some(c)
 }
 
 fn robust(
@@ -591,28 +604,37 @@ fn robust(
         .map(|i| -sample(relative, m.x[i], m.y[i]).max(REL_FLOOR).ln())
         .collect();
     let tri = triangulate(&m.x, &m.y)?;
-    let ring = rings(&tri, n);
+    let (one, ring) = rings(&tri, n);
     let mut nb = Vec::new();
     let all = vec![true; n];
 
     // The prior weight by leave-one-out over all points (median error: outliers do not vote).
-    let mut best = (f64::INFINITY, 0.0);
+    // The winner's planes are the first rejection round's predictions (all points kept).
+    let mut best = (f64::INFINITY, 0.0, None);
     for &b in &PRIOR_WEIGHTS {
         let v: Vec<f64> = (0..n).map(|i| m.ld[i] - b * q[i]).collect();
-        let mut errs: Vec<f64> = (0..n)
-            .filter_map(|i| {
-                predict_loo(i, &m, &v, &ring[i], &all, scale, &mut nb).map(|p| (v[i] - p).abs())
+        let planes: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                predict_loo(i, &m, &v, &ring[i], &all, scale, &mut nb).unwrap_or([
+                    f64::NAN,
+                    0.0,
+                    0.0,
+                ])
             })
+            .collect();
+        let mut errs: Vec<f64> = (0..n)
+            .filter(|&i| planes[i][0].is_finite())
+            .map(|i| (v[i] - planes[i][0]).abs())
             .collect();
         if errs.is_empty() {
             break;
         }
         let e = median(&mut errs);
         if e < best.0 - 1e-12 {
-            best = (e, b);
+            best = (e, b, Some(planes));
         }
     }
-    let b = best.1;
+    let (b, mut first_planes) = (best.1, best.2);
 
     // Rejection works on the input points, not the merged vertices: two readings at one
     // pixel that disagree are judged one by one against the neighbours. A vertex's value is
@@ -643,14 +665,20 @@ fn robust(
 
     if n >= REJECT_MIN_POINTS {
         for _ in 0..REJECT_ROUNDS {
-            let pred: Vec<f64> = (0..n)
-                .map(|k| {
-                    predict_loo(k, &m, &v, &ring[k], &keep, scale, &mut nb).unwrap_or(f64::NAN)
-                })
-                .collect();
+            let planes: Vec<[f64; 3]> = first_planes.take().unwrap_or_else(|| {
+                (0..n)
+                    .map(|k| {
+                        predict_loo(k, &m, &v, &ring[k], &keep, scale, &mut nb).unwrap_or([
+                            f64::NAN,
+                            0.0,
+                            0.0,
+                        ])
+                    })
+                    .collect()
+            });
             let own = |i: usize| lin[i] - b * q[m.of_input[i]];
             let resid: Vec<f64> = (0..points.len())
-                .map(|i| own(i) - pred[m.of_input[i]])
+                .map(|i| own(i) - planes[m.of_input[i]][0])
                 .collect();
             let mut kept_r: Vec<f64> = (0..points.len())
                 .filter(|&i| keep_in[i] && resid[i].is_finite())
@@ -662,15 +690,47 @@ fn robust(
             let med = median(&mut kept_r);
             let mut dev: Vec<f64> = kept_r.iter().map(|r| (r - med).abs()).collect();
             let tau = (REJECT_SIGMAS * 1.4826 * median(&mut dev)).max(REJECT_FLOOR);
+            // Each kept vertex's own residual (NaN when it has no prediction or is out).
+            let vres: Vec<f64> = (0..n)
+                .map(|k| {
+                    if keep[k] {
+                        (v[k] - planes[k][0]).abs()
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect();
             let next: Vec<bool> = (0..points.len())
                 .map(|i| {
-                    if !resid[i].is_finite() || resid[i].abs() <= tau {
+                    let r = resid[i].abs();
+                    if !resid[i].is_finite() || r <= tau {
                         return true;
                     }
+                    let k = m.of_input[i];
+                    // A suspect next to a worse suspect waits: that one may be what pulls
+                    // this prediction off, and is judged first.
+                    if one[k].iter().any(|&j| vres[j] > tau && vres[j] > r) {
+                        return keep_in[i];
+                    }
+                    // Support: a direct neighbour whose own plane, carried to this point,
+                    // agrees within τ (the slope's share held within ±τ, so a far
+                    // neighbour's slope cannot manufacture agreement).
                     let vi = own(i);
-                    let support = ring[m.of_input[i]]
+                    let support = one[k]
                         .iter()
-                        .filter(|&&j| keep[j] && (v[j] - vi).abs() <= tau)
+                        .filter(|&&j| {
+                            if !keep[j] {
+                                return false;
+                            }
+                            let c = planes[j];
+                            let carried = if c[0].is_finite() {
+                                ((c[1] * (m.x[k] - m.x[j]) + c[2] * (m.y[k] - m.y[j])) / scale)
+                                    .clamp(-tau, tau)
+                            } else {
+                                0.0
+                            };
+                            (v[j] + carried - vi).abs() <= tau
+                        })
                         .count();
                     support >= REJECT_SUPPORT
                 })

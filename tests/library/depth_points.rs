@@ -272,6 +272,47 @@ fn robust_recovers_a_rendered_scene_and_beats_global_under_outliers() {
     assert!(r.rejected >= 30, "rejected {}", r.rejected);
 }
 
+/// Outliers on a steep ramp, with a real depth step at x = 100. The ramp rises 0.12 in log
+/// depth per grid column, so an outlier ×e^±0.24 equals the clean points two columns away and
+/// is within the threshold (0.15) of the next column: agreement by value alone, or with points
+/// two rings away, would shield it. Each neighbour's own plane carried to the suspect does
+/// not, so all of them go; the points on both sides of the step, which agree with their own
+/// side, all stay.
+#[test]
+fn robust_rejects_outliers_on_a_ramp_and_keeps_a_real_step() {
+    let (w, h) = (200u32, 100u32);
+    let flat = DepthMap::new(w, h, vec![0.5; (w * h) as usize]);
+    let truth = |x: f64| (2.0f64.ln() + 0.012 * x + if x > 100.0 { 0.7 } else { 0.0 }).exp();
+    let mut pts = Vec::new();
+    let mut outliers = 0;
+    for r in 0..10 {
+        for c in 0..20 {
+            let (x, y) = (5.0 + 10.0 * f64::from(c), 5.0 + 10.0 * f64::from(r));
+            let mut depth = truth(x);
+            // Isolated outliers (no two adjacent, none in the columns beside the step),
+            // alternately too far and too near.
+            if c % 4 == 1 && c != 9 && r % 3 == 1 {
+                depth *= if (c + r) % 2 == 1 {
+                    0.24f64.exp()
+                } else {
+                    (-0.24f64).exp()
+                };
+                outliers += 1;
+            }
+            pts.push(MapPoint { x, y, depth });
+        }
+    }
+    let out = metric_depth(&flat, &flat, &pts, PointsMethod::Robust).unwrap();
+    // Exactly the outliers: the clean points 5 px either side of the step are kept.
+    assert_eq!(out.rejected, outliers);
+    // Away from the step (which a flat guide cannot place between two grid columns) every
+    // grid point, outlier or not, reads its true depth.
+    for p in pts.iter().filter(|p| (p.x - 100.0).abs() > 10.0) {
+        let (v, t) = (f64::from(out.map.get(p.x as u32, p.y as u32)), truth(p.x));
+        assert!((v - t).abs() / t < 0.03, "({}, {}): {v} vs {t}", p.x, p.y);
+    }
+}
+
 #[test]
 fn knobs_are_deterministic_and_do_what_they_say() {
     let pts: Vec<Point> = (0..200)
