@@ -429,8 +429,13 @@ fn weight(input: &[Plane; 3], linear: Option<&[Plane; 3]>) -> Plane {
         let (left, centre, right) = (&pad[..w], &pad[1..w + 1], &pad[2..w + 2]);
         let o = &mut out.v[y * w..(y + 1) * w];
         // Zipped slices rather than `pad[x..x + 3]`: no bounds test per pixel, so it vectorises.
-        for (((((o, &u), &d), &l), &c), &r) in
-            o.iter_mut().zip(up).zip(down).zip(left).zip(centre).zip(right)
+        for (((((o, &u), &d), &l), &c), &r) in o
+            .iter_mut()
+            .zip(up)
+            .zip(down)
+            .zip(left)
+            .zip(centre)
+            .zip(right)
         {
             *o += (u + d + l + r - 4.0 * c).abs();
         }
