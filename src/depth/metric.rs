@@ -386,10 +386,9 @@ fn to_map(w: usize, h: usize, values: impl Iterator<Item = f32>) -> DepthMap {
 }
 
 /// `e^x` of every value, in place: `2^(x·log2 e)` as `2^n` by the exponent bits times a
-/// degree-5 fit of `2^f` on `f ∈ [−½, ½]` (relative error < 1e−6 for |x| ≤ 10, i.e. depths from
-/// 45 µm to 22 km, tested),
-/// `x` held within ±80. libm's `expf` is a call per pixel; this loop vectorises (a 640×480
-/// map: 0.55 ms with `expf`).
+/// degree-5 fit of `2^f` on `f ∈ [−½, ½]`, `x` held within ±80. Relative error < 1e−6 for
+/// |x| ≤ 10, i.e. depths from 45 µm to 22 km (tested). libm's `expf` is a call per pixel;
+/// this loop vectorises (a 640×480 map: 0.55 ms with `expf`).
 fn exp_all(mut v: Vec<f32>) -> Vec<f32> {
     // n = round(y) from the bits of y + 1.5·2^23 (no saturating float-to-int cast, which
     // would be done one lane at a time).
@@ -647,9 +646,8 @@ fn predict_loo(
     let [dx, dy, vv, base] = &buf;
     let (dx, dy, vv, base) = (&dx[..k], &dy[..k], &vv[..k], &base[..k]);
     // IRLS with Huber weights, starting from the median (a flat plane).
+    let mut c = [small_median(vv), 0.0, 0.0];
     let mut scratch = [0.0f64; NEIGHBOURS];
-    scratch[..k].copy_from_slice(vv);
-    let mut c = [small_median(&scratch[..k]), 0.0, 0.0];
     let mut wt = [0.0f64; NEIGHBOURS];
     wt[..k].copy_from_slice(base);
     let mut r = [0.0f64; NEIGHBOURS];
@@ -671,6 +669,20 @@ fn predict_loo(
         }
     }
     Some(c)
+}
+
+/// [`predict_loo`] of every vertex; a vertex with no prediction gets `[NaN, 0, 0]`.
+fn loo_planes(
+    m: &Merged,
+    v: &[f64],
+    ring: &[Vec<usize>],
+    keep: &[bool],
+    scale: f64,
+    nb: &mut Vec<(f64, usize)>,
+) -> Vec<[f64; 3]> {
+    (0..v.len())
+        .map(|i| predict_loo(i, m, v, &ring[i], keep, scale, nb).unwrap_or([f64::NAN, 0.0, 0.0]))
+        .collect()
 }
 
 fn robust(
@@ -701,15 +713,7 @@ fn robust(
     let mut best = (f64::INFINITY, 0.0, None);
     for &b in &PRIOR_WEIGHTS {
         let v: Vec<f64> = (0..n).map(|i| m.ld[i] - b * q[i]).collect();
-        let planes: Vec<[f64; 3]> = (0..n)
-            .map(|i| {
-                predict_loo(i, &m, &v, &ring[i], &all, scale, &mut nb).unwrap_or([
-                    f64::NAN,
-                    0.0,
-                    0.0,
-                ])
-            })
-            .collect();
+        let planes = loo_planes(&m, &v, &ring, &all, scale, &mut nb);
         let mut errs: Vec<f64> = (0..n)
             .filter(|&i| planes[i][0].is_finite())
             .map(|i| (v[i] - planes[i][0]).abs())
@@ -753,17 +757,9 @@ fn robust(
 
     if n >= REJECT_MIN_POINTS {
         for _ in 0..REJECT_ROUNDS {
-            let planes: Vec<[f64; 3]> = first_planes.take().unwrap_or_else(|| {
-                (0..n)
-                    .map(|k| {
-                        predict_loo(k, &m, &v, &ring[k], &keep, scale, &mut nb).unwrap_or([
-                            f64::NAN,
-                            0.0,
-                            0.0,
-                        ])
-                    })
-                    .collect()
-            });
+            let planes = first_planes
+                .take()
+                .unwrap_or_else(|| loo_planes(&m, &v, &ring, &keep, scale, &mut nb));
             let own = |i: usize| lin[i] - b * q[m.of_input[i]];
             let resid: Vec<f64> = (0..points.len())
                 .map(|i| own(i) - planes[m.of_input[i]][0])
@@ -997,8 +993,6 @@ fn extrapolate(
 mod tests {
     use super::*;
 
-    /// A comparator network sorts every input iff it sorts every 0/1 input (the 0-1
-    /// principle): all 1024 of them.
     #[test]
     fn exp_all_is_exp_within_its_bound() {
         let xs: Vec<f32> = (-2000..=2000).map(|i| i as f32 / 200.0).collect();
@@ -1013,6 +1007,8 @@ mod tests {
         assert!(exp_all(vec![-1000.0])[0] > 0.0 && exp_all(vec![1000.0])[0].is_finite());
     }
 
+    /// A comparator network sorts every input iff it sorts every 0/1 input (the 0-1
+    /// principle): all 1024 of them.
     #[test]
     fn sort10_is_a_sorting_network() {
         for bits in 0u32..1024 {

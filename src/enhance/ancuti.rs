@@ -23,6 +23,7 @@
 //! Work is on planar `f32` buffers; all loops run over contiguous rows so LLVM vectorises them.
 
 use super::unsharp::{gaussian_kernel, reflect101};
+use crate::eval::quality::srgb_decode;
 use image::RgbImage;
 use multiversion::multiversion;
 
@@ -316,9 +317,11 @@ fn lab_f(t: f32) -> f32 {
 const LAB_BLOCK: usize = 256;
 
 /// CIELab (D65, 2°; L in 0..100) of sRGB planes with channels in [0, 1] (clamped; NaN to 0),
-/// into `out`; with `decoded`, `rgb` holds linear values already (no sRGB decoding). Worked in blocks of one step per plane: with the three channels of a pixel in
-/// one loop body, LLVM packs the three into one vector per pixel and vectorises nothing
-/// across pixels (22 ns a pixel); plane by plane, every pass runs at the full vector width.
+/// into `out`; with `decoded`, `rgb` holds linear values already (no sRGB decoding).
+///
+/// Worked in blocks, one step per plane: with the three channels of a pixel in one loop
+/// body, LLVM packs the three into one vector per pixel and vectorises nothing across pixels
+/// (22 ns a pixel); plane by plane, every pass runs at the full vector width.
 #[inline(always)]
 fn lab(rgb: [&[f32]; 3], decoded: bool, out: [&mut [f32]; 3]) {
     let n = rgb[0].len();
@@ -544,17 +547,10 @@ fn planes_of(px: &[u8], w: usize, h: usize, lut: &[f32; 256]) -> [Plane; 3] {
 pub(crate) fn fuse(wb: &RgbImage, sigma: f32) -> RgbImage {
     let (w, h) = (wb.width() as usize, wb.height() as usize);
     let px = wb.as_raw();
-    let gamma: [f32; 256] =
-        std::array::from_fn(|i| (i as f64 / 255.0).powf(f64::from(GAMMA)) as f32);
-    let unit: [f32; 256] = std::array::from_fn(|i| i as f32 / 255.0);
-    let gamma_linear: [f32; 256] = std::array::from_fn(|i| {
-        let c = (i as f64 / 255.0).powf(f64::from(GAMMA));
-        (if c > 0.04045 {
-            ((c + 0.055) / 1.055).powf(2.4)
-        } else {
-            c / 12.92
-        }) as f32
-    });
+    let gamma_of = |i: usize| (i as f64 / 255.0).powf(f64::from(GAMMA));
+    let gamma: [f32; 256] = std::array::from_fn(|i| gamma_of(i) as f32);
+    let unit: [f32; 256] = std::array::from_fn(|i| super::compensate::unit(i as u8));
+    let gamma_linear: [f32; 256] = std::array::from_fn(|i| srgb_decode(gamma_of(i)) as f32);
     let input1 = planes_of(px, w, h, &gamma);
     let input2 = sharpened(planes_of(px, w, h, &unit), sigma);
 
@@ -828,11 +824,7 @@ mod tests {
     fn srgb_decoding_matches_the_standard_curve_and_maps_nan_to_zero() {
         for i in 0..=255u8 {
             let c = f64::from(i) / 255.0;
-            let want = if c > 0.04045 {
-                ((c + 0.055) / 1.055).powf(2.4)
-            } else {
-                c / 12.92
-            };
+            let want = srgb_decode(c);
             let got = f64::from(srgb_linear(c as f32));
             assert!((got - want).abs() < 2e-6, "{i}: {got} vs {want}");
         }

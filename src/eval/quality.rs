@@ -420,14 +420,18 @@ const XYZ_FROM_RGB: [[f64; 3]; 3] = [
     [0.019334, 0.119193, 0.950227],
 ];
 
-/// sRGB decoding of one 8-bit value to linear light.
-fn srgb_linear(v: u8) -> f64 {
-    let c = f64::from(v) / 255.0;
+/// sRGB decoding of a value in [0, 1] to linear light (IEC 61966-2-1).
+pub fn srgb_decode(c: f64) -> f64 {
     if c > 0.04045 {
         ((c + 0.055) / 1.055).powf(2.4)
     } else {
         c / 12.92
     }
+}
+
+/// [`srgb_decode`] of one 8-bit value.
+fn srgb_linear(v: u8) -> f64 {
+    srgb_decode(f64::from(v) / 255.0)
 }
 
 fn lab_f(t: f64) -> f64 {
