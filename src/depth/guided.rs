@@ -13,6 +13,7 @@
 //! work per pixel does not depend on `r`. Sums are kept in f64 so that the running add/subtract
 //! does not drift over a frame (a 640×480 frame is ~300 k additions per column sum).
 
+use super::resize::{Taps, horizontal as interpolate_row};
 use super::{DepthError, DepthMap};
 
 /// Parameters of the guided filter (SPEC §2: radius 4, eps 0.01 by default).
@@ -116,7 +117,106 @@ fn guided_avx2(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
 
 #[inline(always)]
 fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
-    // Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.
+    let (a, b) = window_coefficients(guide, src, w, h, r, eps);
+
+    // Pass 2: q = mean(a)·I + mean(b).
+    let mut q: Vec<f32> = Vec::with_capacity(w * h);
+    box_means::<2>(
+        w,
+        h,
+        r,
+        |y, row| {
+            let ar = &a[y * w..(y + 1) * w];
+            let br = &b[y * w..(y + 1) * w];
+            for ((o, &av), &bv) in row.iter_mut().zip(ar).zip(br) {
+                *o = [av as f64, bv as f64];
+            }
+        },
+        |y, means| {
+            let gi = &guide[y * w..(y + 1) * w];
+            q.extend(
+                means
+                    .iter()
+                    .zip(gi)
+                    .map(|(m, &i)| (m[0] * i as f64 + m[1]) as f32),
+            );
+        },
+    );
+    q
+}
+
+/// `mean(a)` and `mean(b)` of every pixel (pass 2 without the final `·I +`), for the
+/// subsampled filter, which applies them to the full-resolution guide.
+#[inline(always)]
+fn mean_coefficients_impl(
+    guide: &[f32],
+    src: &[f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    eps: f64,
+) -> (Vec<f32>, Vec<f32>) {
+    let (a, b) = window_coefficients(guide, src, w, h, r, eps);
+    let mut ma: Vec<f32> = Vec::with_capacity(w * h);
+    let mut mb: Vec<f32> = Vec::with_capacity(w * h);
+    box_means::<2>(
+        w,
+        h,
+        r,
+        |y, row| {
+            let ar = &a[y * w..(y + 1) * w];
+            let br = &b[y * w..(y + 1) * w];
+            for ((o, &av), &bv) in row.iter_mut().zip(ar).zip(br) {
+                *o = [av as f64, bv as f64];
+            }
+        },
+        |_, means| {
+            ma.extend(means.iter().map(|m| m[0] as f32));
+            mb.extend(means.iter().map(|m| m[1] as f32));
+        },
+    );
+    (ma, mb)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn mean_coefficients_avx2(
+    guide: &[f32],
+    src: &[f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    eps: f64,
+) -> (Vec<f32>, Vec<f32>) {
+    mean_coefficients_impl(guide, src, w, h, r, eps)
+}
+
+fn mean_coefficients(
+    guide: &[f32],
+    src: &[f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    eps: f64,
+) -> (Vec<f32>, Vec<f32>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { mean_coefficients_avx2(guide, src, w, h, r, eps) };
+    }
+    mean_coefficients_impl(guide, src, w, h, r, eps)
+}
+
+/// Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.
+#[inline(always)]
+fn window_coefficients(
+    guide: &[f32],
+    src: &[f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    eps: f64,
+) -> (Vec<f32>, Vec<f32>) {
     // Rows are emitted in order, so the outputs grow by `extend` (no zeroing pass).
     let mut a: Vec<f32> = Vec::with_capacity(w * h);
     let mut b: Vec<f32> = Vec::with_capacity(w * h);
@@ -149,31 +249,115 @@ fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
             );
         },
     );
+    (a, b)
+}
 
-    // Pass 2: q = mean(a)·I + mean(b).
-    let mut q: Vec<f32> = Vec::with_capacity(w * h);
-    box_means::<2>(
-        w,
-        h,
-        r,
-        |y, row| {
-            let ar = &a[y * w..(y + 1) * w];
-            let br = &b[y * w..(y + 1) * w];
-            for ((o, &av), &bv) in row.iter_mut().zip(ar).zip(br) {
-                *o = [av as f64, bv as f64];
+/// The fast guided filter (He and Sun, arXiv:1505.00996): the window coefficients are
+/// computed on the guide and input downsampled by `subsample` (the mean of each
+/// `subsample²` block, clipped at the right and bottom edges) with radius `round(r / subsample)` (at least 1), their
+/// box means are upsampled bilinearly to full size, and `q = mean(a)·I + mean(b)` uses the
+/// full-resolution guide, so edges stay where the guide has them. About `subsample²` times
+/// less box-filter work; for an input that is smooth at the scale of `subsample` the result
+/// is close to [`guided_filter`]'s (tested). `subsample` 1 is [`guided_filter`] itself.
+pub fn fast_guided_filter(
+    guide: &DepthMap,
+    src: &DepthMap,
+    params: GuidedParams,
+    subsample: u32,
+) -> Result<DepthMap, DepthError> {
+    if subsample <= 1 || params.radius == 0 {
+        return guided_filter(guide, src, params);
+    }
+    params.validate()?;
+    if (guide.width, guide.height) != (src.width, src.height) {
+        return Err(DepthError::SizeMismatch(format!(
+            "guide is {}×{} but the map is {}×{}",
+            guide.width, guide.height, src.width, src.height
+        )));
+    }
+    if src.data.is_empty() {
+        return Err(DepthError::Empty(
+            "cannot filter a map with no pixels".into(),
+        ));
+    }
+    let (w, h, s) = (src.width as usize, src.height as usize, subsample as usize);
+    let (lw, lh) = (w.div_ceil(s), h.div_ceil(s));
+    let r = ((params.radius as usize + s / 2) / s).max(1);
+    let gl = block_mean(&guide.data, w, h, s);
+    let pl = block_mean(&src.data, w, h, s);
+    let (ma, mb) = mean_coefficients(&gl, &pl, lw, lh, r, params.eps as f64);
+    // Bilinear up: every low-resolution row is widened once, then each output row blends
+    // two widened rows and applies them to the guide in the same pass.
+    let (tx, ty) = (Taps::new(lw, w), Taps::new(lh, h));
+    let widen = |plane: &[f32]| -> Vec<f32> {
+        let mut out = vec![0.0f32; lh * w];
+        for (o, row) in out.chunks_exact_mut(w).zip(plane.chunks_exact(lw)) {
+            if w == 2 * lw {
+                widen2(row, o);
+            } else {
+                interpolate_row(row, &tx, o);
             }
-        },
-        |y, means| {
-            let gi = &guide[y * w..(y + 1) * w];
-            q.extend(
-                means
-                    .iter()
-                    .zip(gi)
-                    .map(|(m, &i)| (m[0] * i as f64 + m[1]) as f32),
+        }
+        out
+    };
+    let (wa, wb) = (widen(&ma), widen(&mb));
+    let mut data = Vec::with_capacity(w * h);
+    for (y, gi) in guide.data.chunks_exact(w).enumerate() {
+        let (y0, y1, wy) = (ty.lo[y], ty.hi[y], ty.w[y]);
+        let (a0, a1) = (&wa[y0 * w..(y0 + 1) * w], &wa[y1 * w..(y1 + 1) * w]);
+        let (b0, b1) = (&wb[y0 * w..(y0 + 1) * w], &wb[y1 * w..(y1 + 1) * w]);
+        data.extend(gi.iter().zip(a0.iter().zip(a1)).zip(b0.iter().zip(b1)).map(
+            |((&i, (&a0, &a1)), (&b0, &b1))| (a0 + (a1 - a0) * wy) * i + (b0 + (b1 - b0) * wy),
+        ));
+    }
+    Ok(DepthMap::new(src.width, src.height, data))
+}
+
+/// Mean of each `s × s` block of a `w × h` plane (blocks clipped at the right and bottom
+/// edges, divided by their true size): `w.div_ceil(s) × h.div_ceil(s)`.
+fn block_mean(src: &[f32], w: usize, h: usize, s: usize) -> Vec<f32> {
+    let (lw, lh) = (w.div_ceil(s), h.div_ceil(s));
+    let mut out = Vec::with_capacity(lw * lh);
+    let mut acc = vec![0.0f32; w];
+    for ly in 0..lh {
+        let rows = ly * s..((ly + 1) * s).min(h);
+        let ny = rows.len();
+        acc.fill(0.0);
+        for y in rows {
+            for (a, &v) in acc.iter_mut().zip(&src[y * w..(y + 1) * w]) {
+                *a += v;
+            }
+        }
+        let inv = 1.0 / (s * ny) as f32;
+        if s == 2 {
+            // Pairs, so the loop vectorises (the general one sums chunks one by one).
+            let pairs = acc.chunks_exact(2);
+            let last = pairs.remainder().first().map(|&v| v / ny as f32);
+            out.extend(pairs.map(|c| (c[0] + c[1]) * inv));
+            out.extend(last);
+        } else {
+            out.extend(
+                acc.chunks(s)
+                    .map(|c| c.iter().sum::<f32>() / (c.len() * ny) as f32),
             );
-        },
-    );
-    q
+        }
+    }
+    out
+}
+
+/// Bilinear ×2 along a row (half-pixel centres, edge replication), `out.len() == 2·row.len()`:
+/// between source pixels `k` and `k+1` the two outputs are `¾·row[k] + ¼·row[k+1]` and
+/// `¼·row[k] + ¾·row[k+1]`; the first and last outputs repeat the edge pixels. The taps of
+/// [`Taps`] for a factor of exactly 2, without loading an index per pixel.
+fn widen2(row: &[f32], out: &mut [f32]) {
+    let n = row.len();
+    assert_eq!(out.len(), 2 * n, "widen2: output length");
+    out[0] = row[0];
+    out[2 * n - 1] = row[n - 1];
+    for (o, p) in out[1..2 * n - 1].chunks_exact_mut(2).zip(row.windows(2)) {
+        o[0] = 0.75 * p[0] + 0.25 * p[1];
+        o[1] = 0.25 * p[0] + 0.75 * p[1];
+    }
 }
 
 /// Box means (clipped window, true count) of `w × h` planes of radius `r`, one plane.
@@ -354,6 +538,100 @@ mod tests {
         assert_eq!(window_count(5, 2, 10), 5);
         assert_eq!(window_count(9, 2, 10), 3);
         assert_eq!(window_count(0, 20, 3), 3);
+    }
+
+    #[test]
+    fn block_means_divide_clipped_blocks_by_their_size() {
+        // 3×3, s = 2: blocks 2×2, 1×2, 2×1, 1×1.
+        let src = [1.0, 3.0, 10.0, 5.0, 7.0, 20.0, 2.0, 4.0, 100.0];
+        assert_eq!(block_mean(&src, 3, 3, 2), vec![4.0, 15.0, 3.0, 100.0]);
+    }
+
+    fn map(w: u32, h: u32, f: impl Fn(u32, u32) -> f32) -> DepthMap {
+        DepthMap::new(
+            w,
+            h,
+            (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .map(|(x, y)| f(x, y))
+                .collect(),
+        )
+    }
+
+    #[test]
+    fn fast_filter_with_subsample_one_is_the_filter() {
+        let g = map(31, 17, |x, y| ((x * 7 + y * 3) % 11) as f32 / 11.0);
+        let p = map(31, 17, |x, y| (x as f32 * 0.3).sin() + y as f32 * 0.05);
+        let params = GuidedParams::default();
+        let full = guided_filter(&g, &p, params).unwrap();
+        assert_eq!(fast_guided_filter(&g, &p, params, 1).unwrap(), full);
+    }
+
+    #[test]
+    fn fast_filter_keeps_constants_on_odd_sizes() {
+        for ((w, h), s) in [((37, 23), 2), ((38, 24), 2), ((37, 23), 3), ((37, 23), 4)] {
+            let g = map(w, h, |x, y| ((x * 5 + y * 11) % 13) as f32 / 13.0);
+            let p = map(w, h, |_, _| 2.5);
+            let q = fast_guided_filter(&g, &p, GuidedParams::default(), s).unwrap();
+            assert_eq!((q.width, q.height), (w, h));
+            for v in &q.data {
+                assert!((v - 2.5).abs() < 1e-5, "{w}×{h}, s = {s}: {v}");
+            }
+        }
+    }
+
+    /// A depth step at a guide edge, on smooth ramps: the subsampled filter keeps the step at
+    /// the guide's edge (it applies the coefficients to the full-resolution guide) and stays
+    /// close to the full filter everywhere.
+    #[test]
+    fn fast_filter_follows_guide_edges_like_the_full_filter() {
+        let (w, h) = (64, 48);
+        let g = map(
+            w,
+            h,
+            |x, y| if x < 33 { 0.2 } else { 0.8 } + 0.001 * y as f32,
+        );
+        let p = map(
+            w,
+            h,
+            |x, y| if x < 33 { 1.0 } else { 2.0 } + 0.01 * x as f32 + 0.005 * y as f32,
+        );
+        let params = GuidedParams {
+            radius: 4,
+            eps: 0.01,
+        };
+        let full = guided_filter(&g, &p, params).unwrap();
+        let fast = fast_guided_filter(&g, &p, params, 2).unwrap();
+        let at = |m: &DepthMap, x: u32, y: u32| m.data[(y * w + x) as usize];
+        for y in [0, 20, 47] {
+            let jump = at(&fast, 33, y) - at(&fast, 32, y);
+            assert!(jump > 0.8, "row {y}: step of {jump} at the edge");
+        }
+        let mean_diff: f32 = full
+            .data
+            .iter()
+            .zip(&fast.data)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
+            / full.data.len() as f32;
+        assert!(mean_diff < 0.01, "mean |fast − full| = {mean_diff}");
+    }
+
+    #[test]
+    fn widening_by_two_is_the_bilinear_resize() {
+        for (n, out_len) in [(1, 2), (2, 4), (5, 10), (8, 16), (320, 640)] {
+            let row: Vec<f32> = (0..n).map(|i| (i * i) as f32 * 0.5 - i as f32).collect();
+            let mut fast = vec![f32::NAN; out_len];
+            widen2(&row, &mut fast);
+            let mut want = vec![0.0; out_len];
+            interpolate_row(&row, &Taps::new(n, out_len), &mut want);
+            for (i, (a, b)) in fast.iter().zip(&want).enumerate() {
+                assert!(
+                    (a - b).abs() < 1e-5,
+                    "n {n} → {out_len}, at {i}: {a} vs {b}"
+                );
+            }
+        }
     }
 
     #[test]

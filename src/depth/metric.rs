@@ -39,7 +39,9 @@
 //!      within [`EXTRAP_MARGIN`] of those points' range;
 //!   5. `ℓ(x) = v(x) + b·q(x)`, then a guided filter (radius [`EDGE_RADIUS`], ε
 //!      [`EDGE_EPS`]) of `ℓ` with the image's luma as guide, so the correction follows image
-//!      edges rather than triangle edges; `d = exp(ℓ)`.
+//!      edges rather than triangle edges; `d = exp(ℓ)`. It is the fast guided filter with its
+//!      coefficients at 1/[`EDGE_SUBSAMPLE`] of the size: `ℓ` is smooth between the points,
+//!      and on FLSea the result is as good as the full filter's at a quarter of the work.
 //!
 //! Why log depth: a relative error is symmetric there, an outlier factor of ×3 and ×⅓ are
 //! equally far, and a planar patch's depth is smooth in it.
@@ -50,7 +52,7 @@ use std::str::FromStr;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 use super::DepthMap;
-use super::guided::{GuidedParams, guided_filter};
+use super::guided::{GuidedParams, fast_guided_filter};
 use super::points::{MapPoint, PointsError};
 
 /// Floor of the relative map before its logarithm (its range is [0.001, 1]).
@@ -91,6 +93,8 @@ pub const EXTRAP_MARGIN: f64 = 0.2;
 /// `robust`: guided filter of the log depth.
 pub const EDGE_RADIUS: u32 = 4;
 pub const EDGE_EPS: f32 = 0.01;
+/// `robust`: the guided filter's coefficients are computed at 1/this of the size.
+pub const EDGE_SUBSAMPLE: u32 = 2;
 /// Neighbourhood length scale as a fraction of the image diagonal (plane fits' coordinates
 /// and weights are expressed in it).
 const SCALE_OF_DIAG: f64 = 0.0874;
@@ -858,13 +862,14 @@ fn robust(
                 .collect()
         },
     );
-    let log_map = guided_filter(
+    let log_map = fast_guided_filter(
         guide,
         &log_map,
         GuidedParams {
             radius: EDGE_RADIUS,
             eps: EDGE_EPS,
         },
+        EDGE_SUBSAMPLE,
     )
     .map_err(|e| PointsError::BadParameter(e.to_string()))?;
     let rejected = keep_in.iter().filter(|&&k| !k).count();
@@ -892,22 +897,27 @@ fn extrapolate(
 ) {
     let step = EXTRAP_STEP;
     let (gw, gh) = ((w - 1).div_ceil(step) + 1, (h - 1).div_ceil(step) + 1);
-    // Which grid cells hold an unfilled pixel.
+    // Which step×step blocks hold an unfilled pixel; a block needs its four corners.
+    let (bw, bh) = (w.div_ceil(step), h.div_ceil(step));
+    let mut open = vec![false; bw * bh];
+    for (y, row) in filled.chunks_exact(w).enumerate() {
+        let blocks = &mut open[(y / step) * bw..(y / step + 1) * bw];
+        for (b, part) in blocks.iter_mut().zip(row.chunks(step)) {
+            *b |= !part.iter().all(|&f| f);
+        }
+    }
+    if !open.contains(&true) {
+        return;
+    }
     let mut need = vec![false; gw * gh];
-    let mut any = false;
-    for y in 0..h {
-        for x in 0..w {
-            if !filled[y * w + x] {
-                let (cx, cy) = (x / step, y / step);
+    for cy in 0..bh {
+        for cx in 0..bw {
+            if open[cy * bw + cx] {
                 for (ox, oy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                     need[(cy + oy).min(gh - 1) * gw + (cx + ox).min(gw - 1)] = true;
                 }
-                any = true;
             }
         }
-    }
-    if !any {
-        return;
     }
     let n = xs.len();
     let one: Vec<Vec<usize>> = (0..n)
@@ -919,6 +929,7 @@ fn extrapolate(
     let mut grid = vec![0.0f64; gw * gh];
     let mut seen = vec![usize::MAX; n];
     let mut cand: Vec<usize> = Vec::new();
+    let mut by_d: Vec<(f64, usize)> = Vec::new();
     let offset = EXTRAP_OFFSET * scale;
     for gy in 0..gh {
         for gx in 0..gw {
@@ -952,39 +963,63 @@ fn extrapolate(
                     break;
                 }
             }
-            let mut by_d: Vec<(f64, usize)> = cand
-                .iter()
-                .map(|&j| (((xs[j] - px).powi(2) + (ys[j] - py).powi(2)).sqrt(), j))
-                .collect();
-            by_d.sort_unstable_by(|a, b| a.0.partial_cmp(&b.0).expect("finite"));
-            by_d.truncate(EXTRAP_K);
-            let dx: Vec<f64> = by_d.iter().map(|&(_, j)| (xs[j] - px) / scale).collect();
-            let dy: Vec<f64> = by_d.iter().map(|&(_, j)| (ys[j] - py) / scale).collect();
-            let vv: Vec<f64> = by_d.iter().map(|&(_, j)| vs[j]).collect();
-            let wt: Vec<f64> = by_d
-                .iter()
-                .map(|&(d, _)| 1.0 / ((d + offset) / scale).powi(2))
-                .collect();
-            let lo = vv.iter().copied().fold(f64::INFINITY, f64::min) - EXTRAP_MARGIN;
-            let hi = vv.iter().copied().fold(f64::NEG_INFINITY, f64::max) + EXTRAP_MARGIN;
-            grid[gi] = plane_at(&dx, &dy, &vv, &wt, EXTRAP_RIDGE).clamp(lo, hi);
+            // The EXTRAP_K nearest, in order of distance (ties by index, so the fit's
+            // summation order is fixed).
+            by_d.clear();
+            by_d.extend(
+                cand.iter()
+                    .map(|&j| (((xs[j] - px).powi(2) + (ys[j] - py).powi(2)).sqrt(), j)),
+            );
+            let by_dist =
+                |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            let k = by_d.len().min(EXTRAP_K);
+            if by_d.len() > k {
+                by_d.select_nth_unstable_by(k - 1, by_dist);
+            }
+            let near = &mut by_d[..k];
+            near.sort_unstable_by(by_dist);
+            let (mut dx, mut dy, mut vv, mut wt) = (
+                [0.0; EXTRAP_K],
+                [0.0; EXTRAP_K],
+                [0.0; EXTRAP_K],
+                [0.0; EXTRAP_K],
+            );
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for (t, &(d, j)) in near.iter().enumerate() {
+                dx[t] = (xs[j] - px) / scale;
+                dy[t] = (ys[j] - py) / scale;
+                vv[t] = vs[j];
+                wt[t] = 1.0 / ((d + offset) / scale).powi(2);
+                lo = lo.min(vs[j]);
+                hi = hi.max(vs[j]);
+            }
+            grid[gi] = plane_at(&dx[..k], &dy[..k], &vv[..k], &wt[..k], EXTRAP_RIDGE)
+                .clamp(lo - EXTRAP_MARGIN, hi + EXTRAP_MARGIN);
         }
     }
+    // Bilinear between the four corners of each block, written where unfilled; blocks with
+    // no unfilled pixel are skipped whole.
     for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if filled[i] {
+        let cy = y / step;
+        let fy = (y - cy * step) as f64 / step as f64;
+        let cy1 = (cy + 1).min(gh - 1);
+        let row = y * w;
+        for cx in 0..bw {
+            if !open[cy * bw + cx] {
                 continue;
             }
-            let (cx, cy) = (x / step, y / step);
-            let (fx, fy) = (
-                (x - cx * step) as f64 / step as f64,
-                (y - cy * step) as f64 / step as f64,
-            );
-            let (cx1, cy1) = ((cx + 1).min(gw - 1), (cy + 1).min(gh - 1));
+            let cx1 = (cx + 1).min(gw - 1);
             let g = |a: usize, b: usize| grid[b * gw + a];
-            field[i] = (1.0 - fy) * ((1.0 - fx) * g(cx, cy) + fx * g(cx1, cy))
-                + fy * ((1.0 - fx) * g(cx, cy1) + fx * g(cx1, cy1));
+            let (g00, g10, g01, g11) = (g(cx, cy), g(cx1, cy), g(cx, cy1), g(cx1, cy1));
+            for x in cx * step..((cx + 1) * step).min(w) {
+                let i = row + x;
+                let fx = (x - cx * step) as f64 / step as f64;
+                let v =
+                    (1.0 - fy) * ((1.0 - fx) * g00 + fx * g10) + fy * ((1.0 - fx) * g01 + fx * g11);
+                if !filled[i] {
+                    field[i] = v;
+                }
+            }
         }
     }
 }

@@ -74,7 +74,8 @@ pub fn resize_plane(src: &[f32], sw: usize, sh: usize, dw: usize, dh: usize) -> 
     out
 }
 
-fn horizontal(row: &[f32], tx: &Taps, out: &mut [f32]) {
+/// One row interpolated along x with `tx` (`out.len()` destination samples).
+pub(crate) fn horizontal(row: &[f32], tx: &Taps, out: &mut [f32]) {
     for (d, o) in out.iter_mut().enumerate() {
         let a = row[tx.lo[d]];
         let b = row[tx.hi[d]];
