@@ -3,6 +3,10 @@
 //! without console errors, shows the three panels and the colour bar after an upload, and
 //! runs a short frame sequence through `/stream` live. Screenshots of each state are kept in
 //! a temporary folder whose path the test prints.
+//!
+//! `AQUADEPTH_BROWSER=firefox` runs the same test in headless Firefox over geckodriver
+//! (Debian's `firefox-esr`; `cargo install geckodriver`, which Debian does not package), so
+//! the suite stays on Chromium alone and Firefox is checked on demand (docs/http.md).
 
 use crate::http_support::{Server, gt_png16_mm, png, scene};
 
@@ -71,9 +75,19 @@ fn free_port() -> u16 {
 }
 
 fn find_program(names: &[&str]) -> PathBuf {
+    // Debian's places (chromedriver may be outside PATH), then PATH, then cargo's bin folder.
+    let mut dirs: Vec<PathBuf> = ["/usr/bin", "/usr/lib/chromium", "/usr/local/bin"]
+        .map(PathBuf::from)
+        .into();
+    dirs.extend(
+        std::env::var_os("PATH")
+            .iter()
+            .flat_map(std::env::split_paths),
+    );
+    dirs.extend(std::env::var_os("HOME").map(|h| Path::new(&h).join(".cargo/bin")));
     for name in names {
-        for dir in ["/usr/bin", "/usr/lib/chromium", "/usr/local/bin"] {
-            let p = Path::new(dir).join(name);
+        for dir in &dirs {
+            let p = dir.join(name);
             if p.is_file() {
                 return p;
             }
@@ -81,11 +95,36 @@ fn find_program(names: &[&str]) -> PathBuf {
     }
     panic!(
         "{names:?} not found: install Debian's chromium and chromium-driver \
-         (scripts/test.sh does: apt-get install -y chromium chromium-driver)"
+         (scripts/test.sh does: apt-get install -y chromium chromium-driver), or for \
+         AQUADEPTH_BROWSER=firefox Debian's firefox-esr and `cargo install geckodriver`"
     );
 }
 
-/// chromedriver, killed when dropped.
+/// Which browser drives the console test (`AQUADEPTH_BROWSER`, default Chromium).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Browser {
+    Chromium,
+    Firefox,
+}
+
+impl Browser {
+    fn from_env() -> Browser {
+        match std::env::var("AQUADEPTH_BROWSER").as_deref() {
+            Ok("firefox") => Browser::Firefox,
+            Ok("chromium") | Err(_) => Browser::Chromium,
+            Ok(other) => panic!("AQUADEPTH_BROWSER is chromium or firefox, not {other:?}"),
+        }
+    }
+
+    fn driver(self) -> &'static str {
+        match self {
+            Browser::Chromium => "chromedriver",
+            Browser::Firefox => "geckodriver",
+        }
+    }
+}
+
+/// The WebDriver server, killed when dropped.
 struct Driver {
     child: Child,
     url: String,
@@ -98,15 +137,15 @@ impl Drop for Driver {
     }
 }
 
-async fn start_driver() -> Driver {
+async fn start_driver(browser: Browser) -> Driver {
     let port = free_port();
-    let child = Command::new(find_program(&["chromedriver"]))
+    let child = Command::new(find_program(&[browser.driver()]))
         .arg(format!("--port={port}"))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .expect("chromedriver starts");
+        .expect("the WebDriver server starts");
     let driver = Driver {
         child,
         url: format!("http://127.0.0.1:{port}"),
@@ -115,35 +154,54 @@ async fn start_driver() -> Driver {
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(
             start.elapsed() < Duration::from_secs(30),
-            "chromedriver never listened"
+            "the WebDriver server never listened"
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     driver
 }
 
-async fn start_browser(driver: &Driver, profile: &Path) -> Client {
-    let chromium = find_program(&["chromium", "chromium-browser"]);
-    let caps = json!({
-        "browserName": "chrome",
-        "goog:chromeOptions": {
-            "binary": chromium,
-            "args": [
-                "--headless=new",
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-dev-shm-usage",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-                "--no-first-run",
-                "--no-default-browser-check",
-                "--window-size=1400,1000",
-                format!("--user-data-dir={}", profile.display()),
-            ],
-        },
-        "goog:loggingPrefs": { "browser": "ALL" },
-    });
+async fn start_browser(browser: Browser, driver: &Driver, profile: &Path) -> Client {
+    let caps = match browser {
+        Browser::Chromium => json!({
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": find_program(&["chromium", "chromium-browser"]),
+                "args": [
+                    "--headless=new",
+                    "--no-sandbox",
+                    "--disable-gpu",
+                    "--disable-dev-shm-usage",
+                    "--disable-background-networking",
+                    "--disable-component-update",
+                    "--disable-sync",
+                    "--no-first-run",
+                    "--no-default-browser-check",
+                    "--window-size=1400,1000",
+                    format!("--user-data-dir={}", profile.display()),
+                ],
+            },
+            "goog:loggingPrefs": { "browser": "ALL" },
+        }),
+        Browser::Firefox => {
+            std::fs::create_dir_all(profile).unwrap();
+            json!({
+                "browserName": "firefox",
+                "moz:firefoxOptions": {
+                    "binary": find_program(&["firefox-esr", "firefox"]),
+                    "args": ["-headless", "--width=1400", "--height=1000", "-profile", profile],
+                    // Offline: no update checks, telemetry or first-run pages.
+                    "prefs": {
+                        "app.update.enabled": false,
+                        "browser.shell.checkDefaultBrowser": false,
+                        "datareporting.policy.dataSubmissionEnabled": false,
+                        "toolkit.telemetry.enabled": false,
+                        "network.captive-portal-service.enabled": false,
+                    },
+                },
+            })
+        }
+    };
     let Value::Object(caps) = caps else {
         unreachable!()
     };
@@ -151,28 +209,35 @@ async fn start_browser(driver: &Driver, profile: &Path) -> Client {
         .capabilities(caps)
         .connect(&driver.url)
         .await
-        .expect("a Chromium session")
+        .unwrap_or_else(|e| panic!("a {browser:?} session: {e}"))
 }
 
-/// The browser's console entries since the last call (chromedriver's log endpoint).
-async fn console_log(driver: &Driver, browser: &Client) -> Vec<Value> {
-    let id = browser.session_id().await.unwrap().expect("a session id");
-    let res = reqwest::Client::builder()
-        .no_proxy()
-        .build()
-        .unwrap()
-        .post(format!("{}/session/{id}/se/log", driver.url))
-        .json(&json!({ "type": "browser" }))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(res.status(), 200, "chromedriver's log endpoint");
-    let body: Value = res.json().await.unwrap();
-    body["value"].as_array().cloned().unwrap_or_default()
-}
-
-fn errors(log: &[Value]) -> Vec<&Value> {
-    log.iter().filter(|e| e["level"] == "SEVERE").collect()
+/// The page's errors: Chromium's console entries of level SEVERE (chromedriver's log
+/// endpoint), plus, in every browser, the script errors and unhandled rejections the page
+/// itself collects in `window.aquadepthErrors` (geckodriver has no log endpoint).
+async fn page_errors(browser: Browser, driver: &Driver, client: &Client) -> Vec<Value> {
+    let mut out = Vec::new();
+    if browser == Browser::Chromium {
+        let id = client.session_id().await.unwrap().expect("a session id");
+        let res = reqwest::Client::builder()
+            .no_proxy()
+            .build()
+            .unwrap()
+            .post(format!("{}/session/{id}/se/log", driver.url))
+            .json(&json!({ "type": "browser" }))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(res.status(), 200, "chromedriver's log endpoint");
+        let body: Value = res.json().await.unwrap();
+        let log = body["value"].as_array().cloned().unwrap_or_default();
+        out.extend(log.into_iter().filter(|e| e["level"] == "SEVERE"));
+    }
+    match js(client, "return window.aquadepthErrors;").await {
+        Value::Array(list) => out.extend(list),
+        other => panic!("the console script did not run: aquadepthErrors is {other}"),
+    }
+    out
 }
 
 async fn js(browser: &Client, script: &str) -> Value {
@@ -206,9 +271,10 @@ async fn screenshot(browser: &Client, dir: &Path, name: &str) -> PathBuf {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn headless_chromium_uploads_an_image_and_runs_a_live_stream() {
+async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
+    let kind = Browser::from_env();
     let s = Server::start(&["--workers", "1"]).await;
-    let driver = start_driver().await;
+    let driver = start_driver(kind).await;
     // Kept after the test so the screenshots can be looked at.
     let dir = tempfile::Builder::new()
         .prefix("aquadepth-console-")
@@ -216,10 +282,10 @@ async fn headless_chromium_uploads_an_image_and_runs_a_live_stream() {
         .unwrap()
         .keep();
     let profile = dir.join("profile");
-    let browser = start_browser(&driver, &profile).await;
+    let browser = start_browser(kind, &driver, &profile).await;
 
-    // Catch a failed assertion so the browser is closed (chromedriver alone would leave
-    // Chromium running), then fail with it.
+    // Catch a failed assertion so the browser is closed (killing the driver alone would
+    // leave the browser running), then fail with it.
     let result = AssertUnwindSafe(async {
         browser.goto(&s.url("/")).await.unwrap();
         wait_until(
@@ -359,15 +425,15 @@ async fn headless_chromium_uploads_an_image_and_runs_a_live_stream() {
         assert_eq!(out, json!([320, 240]));
         screenshot(&browser, &dir, "3-live.png").await;
 
-        let log = console_log(&driver, &browser).await;
-        assert!(errors(&log).is_empty(), "console errors: {log:#?}");
+        let errors = page_errors(kind, &driver, &browser).await;
+        assert!(errors.is_empty(), "page errors in {kind:?}: {errors:#?}");
     })
     .catch_unwind()
     .await;
     let _ = browser.close().await;
     drop(driver);
     let _ = std::fs::remove_dir_all(&profile);
-    println!("console screenshots in {}", dir.display());
+    println!("console screenshots ({kind:?}) in {}", dir.display());
     if let Err(panic) = result {
         std::panic::resume_unwind(panic);
     }

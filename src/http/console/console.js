@@ -29,6 +29,19 @@ function showError(text) {
   box.hidden = !text;
 }
 
+// Script errors are shown like the server's, not lost in the developer console; the browser
+// test reads them back from `window.aquadepthErrors` (Firefox's driver has no log endpoint).
+window.aquadepthErrors = [];
+window.addEventListener("error", (e) => {
+  window.aquadepthErrors.push(String(e.message));
+  showError(`script error: ${e.message}`);
+});
+window.addEventListener("unhandledrejection", (e) => {
+  const why = e.reason && e.reason.message ? e.reason.message : String(e.reason);
+  window.aquadepthErrors.push(why);
+  showError(why);
+});
+
 async function api(path, options = {}) {
   const res = await fetch(path, { ...options, headers: { ...authHeaders(), ...(options.headers || {}) } });
   if (res.status === 401) $("key-box").hidden = false;
