@@ -127,23 +127,49 @@ fn inferno_lut() -> [[u8; 3]; 256] {
     lut
 }
 
+/// The colour-table index of every sample over `lo..hi`:
+/// `round_ties_even(clamp((d − lo)/(hi − lo)·255, 0, 255))`, 0 for a non-finite sample or
+/// when `hi ≤ lo` (rounding a value clamped to [0, 255] equals clamping the rounded value,
+/// so this is exact; f64, so no sample lands on the other side of a rounding tie).
+pub(crate) fn colormap_indices(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { colormap_indices_avx2(data, lo, hi) };
+    }
+    colormap_indices_impl(data, lo, hi)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn colormap_indices_avx2(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
+    colormap_indices_impl(data, lo, hi)
+}
+
+/// Plain arithmetic on every lane (no branch, no saturating cast), so it vectorises.
+#[inline(always)]
+fn colormap_indices_impl(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
+    let (lo64, span) = (f64::from(lo), f64::from(hi) - f64::from(lo));
+    if span.is_nan() || span <= 0.0 {
+        return vec![0; data.len()];
+    }
+    data.iter()
+        .map(|&d| {
+            let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
+            (meta::rounded_u16(t) & meta::finite_mask(d)) as u8
+        })
+        .collect()
+}
+
 /// Inferno over the map's own finite min..max (min → the dark end). A constant map, and
 /// every non-finite pixel, gets the colour for 0. The text chunks state the colour scale.
 fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let lut = inferno_lut();
     let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
-    let (lo64, span) = (f64::from(lo), f64::from(hi) - f64::from(lo));
+    let idx = colormap_indices(&map.data, lo, hi);
     let mut rgb = vec![0u8; map.data.len() * 3];
-    // Rounding a value clamped to [0, 255] equals clamping the rounded value, so the index is
-    // `round_ties_even(clamp((d − lo)/span·255))`: exact, and no libm call per sample.
-    for (o, &d) in rgb.chunks_exact_mut(3).zip(&map.data) {
-        let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
-        let idx = if d.is_finite() && span > 0.0 {
-            meta::round_ties_even_small(t) as u8
-        } else {
-            0
-        };
-        o.copy_from_slice(&lut[usize::from(idx)]);
+    for (o, &i) in rgb.chunks_exact_mut(3).zip(&idx) {
+        o.copy_from_slice(&lut[usize::from(i)]);
     }
     encode::png(
         &rgb,
@@ -219,6 +245,37 @@ mod tests {
         assert_eq!(png16_level(1.5, 5.0), 19660); // 19660.5: tie to even (numpy agrees)
         assert_eq!(png16_level(1.0 / 65535.0, 1.0), 1);
         assert_eq!(png16_level(0.4999 / 65535.0, 1.0), 0);
+    }
+
+    #[test]
+    fn bulk_colour_indices_equal_the_per_sample_formula() {
+        let data: Vec<f32> = (0..20_000)
+            .map(|i| match i % 11 {
+                0 => f32::NAN,
+                1 => f32::NEG_INFINITY,
+                2 => -3.0,
+                3 => 1e9,
+                // Exact ties of (d − lo)/span·255 and their neighbours.
+                4 => 0.25 + (i % 256) as f32 / 255.0 * 2.0 + 1.0 / 510.0 * 2.0,
+                _ => 0.25 + (i as f32 * 0.618_034).fract() * 2.0,
+            })
+            .collect();
+        let (lo, hi) = (0.25f32, 2.25f32);
+        let (lo64, span) = (f64::from(lo), f64::from(hi) - f64::from(lo));
+        let want: Vec<u8> = data
+            .iter()
+            .map(|&d| {
+                let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
+                if d.is_finite() {
+                    t.round_ties_even() as u8
+                } else {
+                    0
+                }
+            })
+            .collect();
+        assert_eq!(colormap_indices(&data, lo, hi), want);
+        assert_eq!(colormap_indices_impl(&data, lo, hi), want);
+        assert!(colormap_indices(&data, 1.0, 1.0).iter().all(|&i| i == 0));
     }
 
     #[test]

@@ -47,6 +47,48 @@ pub(crate) fn round_ties_even_small(v: f64) -> f64 {
     (v + SHIFT) - SHIFT
 }
 
+/// `round_ties_even(v)` as an integer, for `0 ≤ v ≤ 65535`: the low mantissa bits of
+/// `v + 2⁵²` (see [`round_ties_even_small`]). A float-to-int `as` cast saturates, and LLVM
+/// does a saturating cast one lane at a time; this keeps the loops below vectorised.
+#[inline(always)]
+pub(crate) fn rounded_u16(v: f64) -> u16 {
+    const SHIFT: f64 = 4_503_599_627_370_496.0; // 2^52
+    (v + SHIFT).to_bits() as u16
+}
+
+/// All ones for a finite sample, zero otherwise (a select, not a branch).
+#[inline(always)]
+pub(crate) fn finite_mask(d: f32) -> u16 {
+    if d.is_finite() { u16::MAX } else { 0 }
+}
+
+/// [`Png16Scale::levels_be`]'s loop, in plain arithmetic on every lane: the same division,
+/// clamp and rounding as [`Png16Scale::level`], so the result is identical (tested).
+#[inline(always)]
+fn levels_be_impl(scale: Png16Scale, data: &[f32], out: &mut [u8]) {
+    match scale {
+        Png16Scale::FullScale(max) => {
+            let max = f64::from(max);
+            for (o, &d) in out.chunks_exact_mut(2).zip(data) {
+                let v = (f64::from(d) / max).clamp(0.0, 1.0) * 65535.0;
+                o.copy_from_slice(&(rounded_u16(v) & finite_mask(d)).to_be_bytes());
+            }
+        }
+        Png16Scale::PerCount(step) => {
+            for (o, &d) in out.chunks_exact_mut(2).zip(data) {
+                let v = (f64::from(d) / step).clamp(0.0, 65535.0);
+                o.copy_from_slice(&(rounded_u16(v) & finite_mask(d)).to_be_bytes());
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn levels_be_avx2(scale: Png16Scale, data: &[f32], out: &mut [u8]) {
+    levels_be_impl(scale, data, out);
+}
+
 impl Png16Scale {
     /// Depth units per count, the factor a reader multiplies the counts by.
     pub fn depth_per_count(self) -> f64 {
@@ -75,9 +117,12 @@ impl Png16Scale {
     /// (two bytes a sample).
     pub fn levels_be(self, data: &[f32], out: &mut [u8]) {
         assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
-        for (o, &d) in out.chunks_exact_mut(2).zip(data) {
-            o.copy_from_slice(&self.level(d).to_be_bytes());
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { levels_be_avx2(self, data, out) };
         }
+        levels_be_impl(self, data, out);
     }
 
     fn is_valid(self) -> bool {

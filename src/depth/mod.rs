@@ -43,9 +43,38 @@ impl DepthMap {
 
     /// Smallest and largest finite value (None when there is none).
     pub fn finite_range(&self) -> Option<(f32, f32)> {
-        let mut it = self.data.iter().copied().filter(|v| v.is_finite());
-        let first = it.next()?;
-        Some(it.fold((first, first), |(lo, hi), v| (lo.min(v), hi.max(v))))
+        // Sixteen running minima and maxima compared lane by lane: `f32::min`'s NaN rule
+        // kept the obvious fold scalar (it was most of a colour map's encoding time).
+        // A non-finite sample enters as +∞ to the minima and −∞ to the maxima.
+        const L: usize = 16;
+        let (mut lo, mut hi) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L]);
+        let mut take = |lane: usize, v: f32| {
+            let finite = v.abs() < f32::INFINITY;
+            let (a, b) = if finite {
+                (v, v)
+            } else {
+                (f32::INFINITY, f32::NEG_INFINITY)
+            };
+            lo[lane] = if a < lo[lane] { a } else { lo[lane] };
+            hi[lane] = if b > hi[lane] { b } else { hi[lane] };
+        };
+        let chunks = self.data.chunks_exact(L);
+        let rest = chunks.remainder();
+        for c in chunks {
+            for (lane, &v) in c.iter().enumerate() {
+                take(lane, v);
+            }
+        }
+        for (lane, &v) in rest.iter().enumerate() {
+            take(lane, v);
+        }
+        let lo = lo
+            .iter()
+            .fold(f32::INFINITY, |m, &v| if v < m { v } else { m });
+        let hi = hi
+            .iter()
+            .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+        (lo <= hi).then_some((lo, hi))
     }
 
     /// Pixel value at (x, y); panics when out of bounds.
@@ -113,5 +142,42 @@ impl DepthError {
 impl From<DepthError> for crate::error::Error {
     fn from(e: DepthError) -> Self {
         crate::error::Error::new(e.kind(), e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane-wise range equals the plain fold over finite samples, whatever the length
+    /// (around the 16-lane block) and wherever NaN and infinities sit.
+    #[test]
+    fn finite_range_is_the_min_and_max_of_the_finite_samples() {
+        let naive = |d: &[f32]| {
+            let mut it = d.iter().copied().filter(|v| v.is_finite());
+            let first = it.next()?;
+            Some(it.fold((first, first), |(lo, hi), v| (lo.min(v), hi.max(v))))
+        };
+        let mut x = 0.37_f32;
+        for n in [0, 1, 2, 15, 16, 17, 31, 33, 1000] {
+            for pattern in 0..4 {
+                let data: Vec<f32> = (0..n)
+                    .map(|i| {
+                        x = (x * 97.0 + 0.123).fract();
+                        match (pattern, i % 5) {
+                            (1, 0) => f32::NAN,
+                            (2, 1) => f32::INFINITY,
+                            (2, 2) => f32::NEG_INFINITY,
+                            (3, _) => f32::NAN,
+                            _ => x * 20.0 - 10.0,
+                        }
+                    })
+                    .collect();
+                let map = DepthMap::new(n as u32, 1, data.clone());
+                assert_eq!(map.finite_range(), naive(&data), "n {n}, pattern {pattern}");
+            }
+        }
+        let one = DepthMap::new(3, 1, vec![f32::NAN, 2.5, f32::INFINITY]);
+        assert_eq!(one.finite_range(), Some((2.5, 2.5)));
     }
 }
