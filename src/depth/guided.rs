@@ -121,6 +121,28 @@ fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
 
     // Pass 2: q = mean(a)·I + mean(b).
     let mut q: Vec<f32> = Vec::with_capacity(w * h);
+    coefficient_means(&a, &b, w, h, r, |y, means| {
+        let gi = &guide[y * w..(y + 1) * w];
+        q.extend(
+            means
+                .iter()
+                .zip(gi)
+                .map(|(m, &i)| (m[0] * i as f64 + m[1]) as f32),
+        );
+    });
+    q
+}
+
+/// Box means of the coefficient planes `a`, `b`, handed to `emit` row by row.
+#[inline(always)]
+fn coefficient_means(
+    a: &[f32],
+    b: &[f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    emit: impl FnMut(usize, &[[f64; 2]]),
+) {
     box_means::<2>(
         w,
         h,
@@ -132,17 +154,8 @@ fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f6
                 *o = [av as f64, bv as f64];
             }
         },
-        |y, means| {
-            let gi = &guide[y * w..(y + 1) * w];
-            q.extend(
-                means
-                    .iter()
-                    .zip(gi)
-                    .map(|(m, &i)| (m[0] * i as f64 + m[1]) as f32),
-            );
-        },
+        emit,
     );
-    q
 }
 
 /// `mean(a)` and `mean(b)` of every pixel (pass 2 without the final `·I +`), for the
@@ -159,22 +172,10 @@ fn mean_coefficients_impl(
     let (a, b) = window_coefficients(guide, src, w, h, r, eps);
     let mut ma: Vec<f32> = Vec::with_capacity(w * h);
     let mut mb: Vec<f32> = Vec::with_capacity(w * h);
-    box_means::<2>(
-        w,
-        h,
-        r,
-        |y, row| {
-            let ar = &a[y * w..(y + 1) * w];
-            let br = &b[y * w..(y + 1) * w];
-            for ((o, &av), &bv) in row.iter_mut().zip(ar).zip(br) {
-                *o = [av as f64, bv as f64];
-            }
-        },
-        |_, means| {
-            ma.extend(means.iter().map(|m| m[0] as f32));
-            mb.extend(means.iter().map(|m| m[1] as f32));
-        },
-    );
+    coefficient_means(&a, &b, w, h, r, |_, means| {
+        ma.extend(means.iter().map(|m| m[0] as f32));
+        mb.extend(means.iter().map(|m| m[1] as f32));
+    });
     (ma, mb)
 }
 
