@@ -253,13 +253,14 @@ fn window_coefficients(
     (a, b)
 }
 
-/// The fast guided filter (He and Sun, arXiv:1505.00996): the window coefficients are
+/// The fast guided filter (He and Sun, arXiv:1505.00996). The window coefficients are
 /// computed on the guide and input downsampled by `subsample` (the mean of each
-/// `subsample²` block, clipped at the right and bottom edges) with radius `round(r / subsample)` (at least 1), their
-/// box means are upsampled bilinearly to full size, and `q = mean(a)·I + mean(b)` uses the
-/// full-resolution guide, so edges stay where the guide has them. About `subsample²` times
-/// less box-filter work; for an input that is smooth at the scale of `subsample` the result
-/// is close to [`guided_filter`]'s (tested). `subsample` 1 is [`guided_filter`] itself.
+/// `subsample²` block, clipped at the right and bottom edges) with radius
+/// `round(r / subsample)` (at least 1); their box means are upsampled bilinearly to full
+/// size, and `q = mean(a)·I + mean(b)` uses the full-resolution guide, so edges stay where the
+/// guide has them. About `subsample²` times less box-filter work; for an input that is smooth
+/// at the scale of `subsample` the result is close to [`guided_filter`]'s (tested).
+/// `subsample` 1 is [`guided_filter`] itself.
 pub fn fast_guided_filter(
     guide: &DepthMap,
     src: &DepthMap,
