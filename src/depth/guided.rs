@@ -56,12 +56,8 @@ impl GuidedParams {
     }
 }
 
-/// Apply the guided filter to `src` with `guide` (both the same size).
-pub fn guided_filter(
-    guide: &DepthMap,
-    src: &DepthMap,
-    params: GuidedParams,
-) -> Result<DepthMap, DepthError> {
+/// Valid parameters, a guide of the map's size, a map with pixels.
+fn check_inputs(guide: &DepthMap, src: &DepthMap, params: GuidedParams) -> Result<(), DepthError> {
     params.validate()?;
     if (guide.width, guide.height) != (src.width, src.height) {
         return Err(DepthError::SizeMismatch(format!(
@@ -74,6 +70,16 @@ pub fn guided_filter(
             "cannot filter a map with no pixels".into(),
         ));
     }
+    Ok(())
+}
+
+/// Apply the guided filter to `src` with `guide` (both the same size).
+pub fn guided_filter(
+    guide: &DepthMap,
+    src: &DepthMap,
+    params: GuidedParams,
+) -> Result<DepthMap, DepthError> {
+    check_inputs(guide, src, params)?;
     let data = guided_filter_plane(
         &guide.data,
         &src.data,
@@ -270,18 +276,7 @@ pub fn fast_guided_filter(
     if subsample <= 1 || params.radius == 0 {
         return guided_filter(guide, src, params);
     }
-    params.validate()?;
-    if (guide.width, guide.height) != (src.width, src.height) {
-        return Err(DepthError::SizeMismatch(format!(
-            "guide is {}×{} but the map is {}×{}",
-            guide.width, guide.height, src.width, src.height
-        )));
-    }
-    if src.data.is_empty() {
-        return Err(DepthError::Empty(
-            "cannot filter a map with no pixels".into(),
-        ));
-    }
+    check_inputs(guide, src, params)?;
     let (w, h, s) = (src.width as usize, src.height as usize, subsample as usize);
     let (lw, lh) = (w.div_ceil(s), h.div_ceil(s));
     let r = ((params.radius as usize + s / 2) / s).max(1);
