@@ -7,6 +7,7 @@ use exr::prelude::{
     AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image, Layer, LayerAttributes,
     SmallVec, Text, WritableImage,
 };
+use multiversion::multiversion;
 
 use super::meta::{self, DepthMeta, Png16Scale};
 use super::{CodecError, DepthFormat, encode, npy};
@@ -131,18 +132,9 @@ fn inferno_lut() -> [[u8; 3]; 256] {
 /// `round_ties_even(clamp((d − lo)/(hi − lo)·255, 0, 255))`, 0 for a non-finite sample or
 /// when `hi ≤ lo` (rounding a value clamped to [0, 255] equals clamping the rounded value,
 /// so this is exact; f64, so no sample lands on the other side of a rounding tie).
+/// Compiled for AVX2 besides the baseline and chosen at run time (`multiversion`).
+#[multiversion(targets("x86_64+avx2"))]
 pub(crate) fn colormap_indices(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { colormap_indices_avx2(data, lo, hi) };
-    }
-    colormap_indices_impl(data, lo, hi)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn colormap_indices_avx2(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
     colormap_indices_impl(data, lo, hi)
 }
 

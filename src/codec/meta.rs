@@ -15,6 +15,8 @@
 //!
 //! Numbers are written in Rust's shortest round-trip form, so they parse back bit-exactly.
 
+use multiversion::multiversion;
+
 use super::CodecError;
 use crate::depth::Convention;
 
@@ -43,17 +45,18 @@ pub enum Png16Scale {
 /// (no SSE4.1 `roundsd`) is a libm call per sample; this is two additions.
 #[inline(always)]
 pub(crate) fn round_ties_even_small(v: f64) -> f64 {
-    const SHIFT: f64 = 4_503_599_627_370_496.0; // 2^52
-    (v + SHIFT) - SHIFT
+    (v + SHIFT_2_52) - SHIFT_2_52
 }
+
+/// 2⁵²: adding it to `0 ≤ v < 2⁵²` leaves no fraction bits.
+const SHIFT_2_52: f64 = 4_503_599_627_370_496.0;
 
 /// `round_ties_even(v)` as an integer, for `0 ≤ v ≤ 65535`: the low mantissa bits of
 /// `v + 2⁵²` (see [`round_ties_even_small`]). A float-to-int `as` cast saturates, and LLVM
 /// does a saturating cast one lane at a time; this keeps the loops below vectorised.
 #[inline(always)]
 pub(crate) fn rounded_u16(v: f64) -> u16 {
-    const SHIFT: f64 = 4_503_599_627_370_496.0; // 2^52
-    (v + SHIFT).to_bits() as u16
+    (v + SHIFT_2_52).to_bits() as u16
 }
 
 /// All ones for a finite sample, zero otherwise (a select, not a branch).
@@ -63,8 +66,9 @@ pub(crate) fn finite_mask(d: f32) -> u16 {
 }
 
 /// [`Png16Scale::levels_be`]'s loop, in plain arithmetic on every lane: the same division,
-/// clamp and rounding as [`Png16Scale::level`], so the result is identical (tested).
-#[inline(always)]
+/// clamp and rounding as [`Png16Scale::level`], so the result is identical (tested). Compiled
+/// for AVX2 besides the baseline and chosen at run time (`multiversion`).
+#[multiversion(targets("x86_64+avx2"))]
 fn levels_be_impl(scale: Png16Scale, data: &[f32], out: &mut [u8]) {
     match scale {
         Png16Scale::FullScale(max) => {
@@ -81,12 +85,6 @@ fn levels_be_impl(scale: Png16Scale, data: &[f32], out: &mut [u8]) {
             }
         }
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn levels_be_avx2(scale: Png16Scale, data: &[f32], out: &mut [u8]) {
-    levels_be_impl(scale, data, out);
 }
 
 impl Png16Scale {
@@ -117,11 +115,6 @@ impl Png16Scale {
     /// (two bytes a sample).
     pub fn levels_be(self, data: &[f32], out: &mut [u8]) {
         assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { levels_be_avx2(self, data, out) };
-        }
         levels_be_impl(self, data, out);
     }
 

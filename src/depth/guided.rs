@@ -13,6 +13,8 @@
 //! work per pixel does not depend on `r`. Sums are kept in f64 so that the running add/subtract
 //! does not drift over a frame (a 640×480 frame is ~300 k additions per column sum).
 
+use multiversion::multiversion;
+
 use super::resize::{Taps, horizontal as interpolate_row};
 use super::{DepthError, DepthMap};
 
@@ -103,25 +105,14 @@ pub fn guided_filter_plane(
     assert!(w > 0 && h > 0, "guided_filter_plane: zero size");
     assert_eq!(guide.len(), w * h, "guided_filter_plane: guide size");
     assert_eq!(src.len(), w * h, "guided_filter_plane: src size");
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { guided_avx2(guide, src, w, h, r, eps) };
-    }
     guided_impl(guide, src, w, h, r, eps)
 }
 
-/// The same code compiled for AVX2 (4 f64 lanes instead of SSE2's 2): the default x86-64
-/// target has no AVX, and the sums are f64 for accuracy, so this is where the speed is.
-/// Only plain adds and multiplies are used (no FMA contraction), so both versions give
-/// bit-identical results.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn guided_avx2(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
-    guided_impl(guide, src, w, h, r, eps)
-}
-
-#[inline(always)]
+/// Compiled for AVX2 besides the baseline and chosen at run time (`multiversion`; 4 f64 lanes
+/// instead of SSE2's 2): the default x86-64 target has no AVX, and the sums are f64 for
+/// accuracy, so this is where the speed is. Only plain adds and multiplies are used (no FMA
+/// contraction), so both versions give bit-identical results. (AVX-512 was measured slower.)
+#[multiversion(targets("x86_64+avx2"))]
 fn guided_impl(guide: &[f32], src: &[f32], w: usize, h: usize, r: usize, eps: f64) -> Vec<f32> {
     let (a, b) = window_coefficients(guide, src, w, h, r, eps);
 
@@ -165,9 +156,10 @@ fn coefficient_means(
 }
 
 /// `mean(a)` and `mean(b)` of every pixel (pass 2 without the final `·I +`), for the
-/// subsampled filter, which applies them to the full-resolution guide.
-#[inline(always)]
-fn mean_coefficients_impl(
+/// subsampled filter, which applies them to the full-resolution guide. Compiled like
+/// [`guided_impl`].
+#[multiversion(targets("x86_64+avx2"))]
+fn mean_coefficients(
     guide: &[f32],
     src: &[f32],
     w: usize,
@@ -183,35 +175,6 @@ fn mean_coefficients_impl(
         mb.extend(means.iter().map(|m| m[1] as f32));
     });
     (ma, mb)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn mean_coefficients_avx2(
-    guide: &[f32],
-    src: &[f32],
-    w: usize,
-    h: usize,
-    r: usize,
-    eps: f64,
-) -> (Vec<f32>, Vec<f32>) {
-    mean_coefficients_impl(guide, src, w, h, r, eps)
-}
-
-fn mean_coefficients(
-    guide: &[f32],
-    src: &[f32],
-    w: usize,
-    h: usize,
-    r: usize,
-    eps: f64,
-) -> (Vec<f32>, Vec<f32>) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { mean_coefficients_avx2(guide, src, w, h, r, eps) };
-    }
-    mean_coefficients_impl(guide, src, w, h, r, eps)
 }
 
 /// Pass 1: means of I, p, I·p, I·I → the linear coefficients a, b of every window.

@@ -465,14 +465,19 @@ fn global(relative: &DepthMap, points: &[MapPoint]) -> Result<MetricDepth, Point
     })
 }
 
-/// Neighbour lists of every vertex: its 1-ring, and its 1- and 2-ring together.
-fn rings(tri: &Tri, n: usize) -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
-    let one: Vec<Vec<usize>> = (0..n)
+/// The 1-ring (direct Delaunay neighbours) of each of the `n` vertices.
+fn one_ring(tri: &Tri, n: usize) -> Vec<Vec<usize>> {
+    (0..n)
         .map(|i| {
             let v = tri.vertex(spade::handles::FixedVertexHandle::from_index(i));
             v.out_edges().map(|e| e.to().fix().index()).collect()
         })
-        .collect();
+        .collect()
+}
+
+/// Neighbour lists of every vertex: its 1-ring, and its 1- and 2-ring together.
+fn rings(tri: &Tri, n: usize) -> (Vec<Vec<usize>>, Vec<Vec<usize>>) {
+    let one = one_ring(tri, n);
     let two = (0..n)
         .map(|i| {
             let mut r: Vec<usize> = one[i].clone();
@@ -920,12 +925,7 @@ fn extrapolate(
         }
     }
     let n = xs.len();
-    let one: Vec<Vec<usize>> = (0..n)
-        .map(|i| {
-            let v = tri.vertex(spade::handles::FixedVertexHandle::from_index(i));
-            v.out_edges().map(|e| e.to().fix().index()).collect()
-        })
-        .collect();
+    let one = one_ring(tri, n);
     let mut grid = vec![0.0f64; gw * gh];
     let mut seen = vec![usize::MAX; n];
     let mut cand: Vec<usize> = Vec::new();
