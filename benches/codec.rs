@@ -73,7 +73,7 @@ fn benches(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("encode_640x480");
     for (name, format) in [
-        ("png_chosen_fast_paeth", ImageFormat::Png),
+        ("png_chosen_paeth_own_deflate", ImageFormat::Png),
         ("jpeg_q90", ImageFormat::Jpeg),
     ] {
         let size = encode_image(&img, format).unwrap().len();
@@ -82,7 +82,22 @@ fn benches(c: &mut Criterion) {
             b.iter(|| encode_image(black_box(&img), format).unwrap())
         });
     }
-    // The alternatives the PNG settings were chosen over.
+    // The alternatives the PNG settings were chosen over: the `png` crate's fdeflate with
+    // Paeth (the encoder before `codec::deflate`), and the `image` crate's settings.
+    let raw = img.as_raw();
+    let name = "png_fdeflate_paeth";
+    let fdeflate = |d: &[u8]| {
+        png_filtered(
+            d,
+            W,
+            H,
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            png::Filter::Paeth,
+        )
+    };
+    eprintln!("{name}: {} bytes", fdeflate(raw).len());
+    g.bench_function(name, |b| b.iter(|| fdeflate(black_box(raw))));
     for (name, comp, filt) in [
         (
             "png_default_adaptive",
@@ -163,7 +178,8 @@ fn exr_with(map: &DepthMap, compression: exr::prelude::Compression) -> Vec<u8> {
     out.into_inner()
 }
 
-/// PNG of raw samples with `filter` and the project's DEFLATE setting.
+/// PNG of raw samples with `filter` and the `png` crate's fastest DEFLATE (`fdeflate`), the
+/// setting the filter was chosen with.
 fn png_filtered(
     data: &[u8],
     w: u32,
@@ -176,7 +192,7 @@ fn png_filtered(
     let mut enc = png::Encoder::new(&mut out, w, h);
     enc.set_color(color);
     enc.set_depth(depth);
-    enc.set_deflate_compression(aquadepth::codec::PNG_COMPRESSION);
+    enc.set_deflate_compression(png::DeflateCompression::FdeflateUltraFast);
     enc.set_filter(filter);
     let mut wr = enc.write_header().unwrap();
     wr.write_image_data(data).unwrap();

@@ -9,7 +9,10 @@ Both sides run in the same process tree, interleaved per file, so they see the s
     (``aquadepth bench depth --enhance none --refine none --format npy``, ``decode_ms``);
   * encoding: ``aquadepth bench depth FRAME --format F`` with the ``/depth`` defaults
     (``enhance=fusion``, ``refine=guided``) for every format: ``encode_ms`` against
-    ``enhance_ms + infer_ms + postprocess_ms`` of the same run, and the size of the output.
+    ``enhance_ms + infer_ms + postprocess_ms`` of the same run, and the size of the output;
+  * read-back: each frame's png16, colormap and npy outputs (``aquadepth depth``) are opened
+    with Pillow and numpy (independent zlib/PNG readers), and the png16 levels must equal
+    numpy's own quantisation of the npy map, ``round(clip(d / max, 0, 1) * 65535)``.
 
 Usage:
     python3 tools/bench_codecs.py --bin target/release/aquadepth [--data ../shared/data]
@@ -73,6 +76,32 @@ def bench_depth(binary: str, image: Path, frames: int, *extra: str) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
+def check_readback(binary: str, image: Path, tmp: Path) -> str:
+    """Encode `image` as npy, png16 and colormap with the CLI and read the files back with
+    numpy and Pillow; raises on any disagreement, returns a one-line summary."""
+    import numpy as np
+
+    outs = {}
+    for fmt, ext in [("npy", "npy"), ("png16", "png"), ("colormap", "png")]:
+        outs[fmt] = tmp / f"{image.stem}.{fmt}.{ext}"
+        subprocess.run(
+            [binary, "depth", str(image), "--format", fmt, "-o", str(outs[fmt])],
+            check=True,
+            capture_output=True,
+        )
+    d = np.load(outs["npy"])
+    png16 = Image.open(outs["png16"])
+    top = float(png16.text["aquadepth:png16-max"])
+    levels = np.asarray(png16, dtype=np.uint16)
+    want = np.where(np.isfinite(d), np.round(np.clip(d.astype(np.float64) / top, 0, 1) * 65535), 0)
+    if levels.shape != d.shape or not np.array_equal(levels, want.astype(np.uint16)):
+        raise SystemExit(f"png16 of {image} does not read back as numpy's quantisation of its npy")
+    cmap = np.asarray(Image.open(outs["colormap"]).convert("RGB"))
+    if cmap.shape != d.shape + (3,):
+        raise SystemExit(f"colormap of {image} reads back as {cmap.shape}")
+    return f"{image.name}: png16 equals numpy's levels of the npy; colormap {cmap.shape[1]}x{cmap.shape[0]} opens"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bin", default="target/release/aquadepth")
@@ -115,6 +144,9 @@ def main() -> int:
                         f"{r['encode_ms'] / work:.2f} |"
                     )
                     sys.stdout.flush()
+            print()
+            for size, rel in SIZES:
+                print("read-back:", check_readback(args.bin, transcode(data / rel, tmp)["png"], tmp))
     return 0
 
 

@@ -18,13 +18,6 @@ use crate::depth::DepthMap;
 /// for ~200× the time, RLE nothing (`docs/benchmarks.md`, "Encoder settings").
 pub const EXR_ENCODING: Encoding = Encoding::UNCOMPRESSED;
 
-/// Row filter of png16 maps: Paeth, the smallest file (as small as adaptive) at no measured
-/// cost over Sub/Up (`docs/benchmarks.md`, "Encoder settings").
-pub const PNG16_FILTER: png::Filter = png::Filter::Paeth;
-
-/// Row filter of colormap PNGs: Paeth, for the same reason.
-pub const COLORMAP_FILTER: png::Filter = png::Filter::Paeth;
-
 /// The png16 step in depth units per grey level: `range_max / 65535`. Reading a png16 file
 /// back with this as `gt_scale` recovers the depth (to within half a step).
 pub fn png16_scale(range_max: f32) -> f64 {
@@ -77,16 +70,14 @@ fn png_text(entries: Vec<(String, String)>) -> Vec<(String, String)> {
 
 fn png16(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     meta.check_png16()?;
-    let mut buf = vec![0u8; map.data.len() * 2];
-    meta.png16.levels_be(&map.data, &mut buf);
-    encode::png(
-        &buf,
+    let w = map.width as usize;
+    encode::png_rows(
         map.width,
         map.height,
         png::ColorType::Grayscale,
         png::BitDepth::Sixteen,
-        PNG16_FILTER,
         &png_text(meta.entries("png16", None)),
+        |y, out| meta.png16.levels_be(&map.data[y * w..(y + 1) * w], out),
     )
 }
 
@@ -159,18 +150,18 @@ fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let lut = inferno_lut();
     let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
     let idx = colormap_indices(&map.data, lo, hi);
-    let mut rgb = vec![0u8; map.data.len() * 3];
-    for (o, &i) in rgb.chunks_exact_mut(3).zip(&idx) {
-        o.copy_from_slice(&lut[usize::from(i)]);
-    }
-    encode::png(
-        &rgb,
+    let w = map.width as usize;
+    encode::png_rows(
         map.width,
         map.height,
         png::ColorType::Rgb,
         png::BitDepth::Eight,
-        COLORMAP_FILTER,
         &png_text(meta.entries("colormap", Some((lo, hi)))),
+        |y, out| {
+            for (o, &i) in out.chunks_exact_mut(3).zip(&idx[y * w..(y + 1) * w]) {
+                o.copy_from_slice(&lut[usize::from(i)]);
+            }
+        },
     )
 }
 

@@ -1,5 +1,5 @@
-//! Image encoding: PNG (the `png` crate directly, for its text chunks) with fast DEFLATE and
-//! the Paeth filter, JPEG at quality 90.
+//! Image encoding: PNG (the `png` crate for chunks and text, [`super::deflate`] for the image
+//! data), JPEG at quality 90.
 
 use image::codecs::jpeg::JpegEncoder;
 use image::{ExtendedColorType, ImageEncoder, RgbImage};
@@ -10,39 +10,71 @@ use super::{CodecError, ImageFormat};
 /// gradients free of visible blocking at about a third of the size of quality 100.
 pub const JPEG_QUALITY: u8 = 90;
 
-/// PNG DEFLATE: `fdeflate`'s ultra-fast path. On the USOD10K 640×480 frames zlib's default
-/// level made files only 9 % smaller at about 40× the encode time.
-pub const PNG_COMPRESSION: png::DeflateCompression = png::DeflateCompression::FdeflateUltraFast;
-
-/// PNG row filter of 8-bit RGB images (`/enhance`, `colormap`): Paeth on every row. On real
-/// 640×480 frames it gives the same size as the adaptive per-row choice (+0.4 %) in about 0.7×
-/// the time; Sub/Up are faster still but 13 % larger (`cargo bench --bench codec`, and by hand
-/// on the USOD10K samples).
-pub const PNG_FILTER: png::Filter = png::Filter::Paeth;
-
-/// Encode raw samples as PNG (16-bit samples big-endian, as PNG stores them) with `filter`,
-/// the project's DEFLATE setting, and `text` as `tEXt` chunks before the image data.
+/// Encode raw samples as PNG (16-bit samples big-endian, as PNG stores them) with `text` as
+/// `tEXt` chunks before the image data.
 pub(crate) fn png(
     data: &[u8],
     width: u32,
     height: u32,
     color: png::ColorType,
     depth: png::BitDepth,
-    filter: png::Filter,
     text: &[(String, String)],
 ) -> Result<Vec<u8>, CodecError> {
+    let stride = width as usize * bytes_per_pixel(color, depth);
+    if data.len() != stride * height as usize {
+        return Err(CodecError::Encode(format!(
+            "PNG: {} bytes for a {width}×{height} image of {stride} bytes a row",
+            data.len()
+        )));
+    }
+    png_rows(width, height, color, depth, text, |y, out| {
+        out.copy_from_slice(&data[y * stride..(y + 1) * stride])
+    })
+}
+
+fn bytes_per_pixel(color: png::ColorType, depth: png::BitDepth) -> usize {
+    color.samples()
+        * if depth == png::BitDepth::Sixteen {
+            2
+        } else {
+            1
+        }
+}
+
+/// A PNG whose raw rows `fill(y, out)` writes on demand (see [`super::deflate::paeth_zlib`]).
+/// Every row is Paeth-filtered and the image data compressed by [`super::deflate`], in
+/// parallel row bands when the image is large.
+///
+/// Paeth on every row: on real frames it gives the smallest file of the five filters (as
+/// small as the adaptive per-row choice) at no measured cost over Sub/Up (`docs/benchmarks.md`,
+/// "Encoder settings").
+pub(crate) fn png_rows<F>(
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    text: &[(String, String)],
+    fill: F,
+) -> Result<Vec<u8>, CodecError>
+where
+    F: Fn(usize, &mut [u8]) + Sync,
+{
     let err = |e: png::EncodingError| CodecError::Encode(format!("PNG: {e}"));
-    let mut out = Vec::with_capacity(data.len() / 2 + 1024);
+    let stride = width as usize * bytes_per_pixel(color, depth);
+    if stride == 0 || height == 0 {
+        return Err(CodecError::Encode(format!("PNG: a {width}×{height} image")));
+    }
+    let idat =
+        super::deflate::paeth_zlib(height as usize, stride, bytes_per_pixel(color, depth), fill);
+    let mut out = Vec::with_capacity(idat.len() + 1024);
     let mut enc = png::Encoder::new(&mut out, width, height);
     enc.set_color(color);
     enc.set_depth(depth);
-    enc.set_deflate_compression(PNG_COMPRESSION);
-    enc.set_filter(filter);
     for (k, v) in text {
         enc.add_text_chunk(k.clone(), v.clone()).map_err(err)?;
     }
     let mut w = enc.write_header().map_err(err)?;
-    w.write_image_data(data).map_err(err)?;
+    w.write_chunk(png::chunk::IDAT, &idat).map_err(err)?;
     w.finish().map_err(err)?;
     Ok(out)
 }
@@ -57,7 +89,6 @@ pub(crate) fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8
             h,
             png::ColorType::Rgb,
             png::BitDepth::Eight,
-            PNG_FILTER,
             &[],
         ),
         ImageFormat::Jpeg => {

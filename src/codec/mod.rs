@@ -16,8 +16,9 @@
 //! - **8-bit RGB**: gray is expanded, alpha is dropped (not composited), 16-bit samples are
 //!   rounded: `round(v·255/65535)`; float TIFF samples are clamped to [0, 1]. The EXIF/TIFF
 //!   orientation tag is applied, because outputs carry no metadata.
-//! - **Image encoding**: PNG with `fdeflate`'s fast level and the Paeth filter on every row
-//!   ([`PNG_COMPRESSION`], [`PNG_FILTER`]), JPEG at quality 90 ([`JPEG_QUALITY`]).
+//! - **Image encoding**: PNG with the Paeth filter on every row and the image data compressed
+//!   by [`deflate`] (literals and zero runs, a Huffman code per row band, bands in parallel),
+//!   JPEG at quality 90 ([`JPEG_QUALITY`]).
 //! - **Self-describing outputs**: every depth encoder takes a [`DepthMeta`] (convention,
 //!   model, enhancement, refinement, png16 scale); PNG outputs carry it as `tEXt` chunks, EXR
 //!   outputs as header attributes (keys in [`meta`]). [`read_depth`] uses it.
@@ -39,6 +40,7 @@
 //!   depth TIFF must have one channel.
 
 mod decode;
+mod deflate;
 mod depth_encode;
 mod depth_read;
 mod encode;
@@ -46,8 +48,8 @@ pub mod meta;
 mod npy;
 mod sniff;
 
-pub use depth_encode::{COLORMAP_FILTER, EXR_ENCODING, PNG16_FILTER, png16_level, png16_scale};
-pub use encode::{JPEG_QUALITY, PNG_COMPRESSION, PNG_FILTER};
+pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
+pub use encode::JPEG_QUALITY;
 pub use meta::{DepthMeta, METRIC_PNG16_METRES_PER_COUNT, Png16Scale, StoredMeta};
 
 /// The png16 step of a relative map written with full scale 1.0: 1/65535 per count. Not a
