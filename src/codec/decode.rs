@@ -125,6 +125,22 @@ pub(crate) fn decode_native(
         Sniffed::Exr | Sniffed::Npy => return Err(sniff::not_supported(bytes, expected)),
     };
     guarded(&what, || {
+        if format == Sniffed::Tiff
+            && let Some(d) = super::tiff_lzw::decode(bytes, limits, extra_per_pixel)
+        {
+            return Ok(Native {
+                width: d.width,
+                height: d.height,
+                color: if d.samples == 3 {
+                    ColorType::Rgb8
+                } else {
+                    ColorType::L8
+                },
+                buf: d.buf,
+                orientation: Orientation::NoTransforms,
+                format,
+            });
+        }
         let err = |e| map_image_error(e, format, bytes);
         let mut reader = ImageReader::with_format(Cursor::new(bytes), image_format);
         reader.limits(image_limits(limits));

@@ -47,6 +47,7 @@ mod encode;
 pub mod meta;
 mod npy;
 mod sniff;
+mod tiff_lzw;
 
 pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
 pub use encode::JPEG_QUALITY;

@@ -41,6 +41,18 @@ fn seeds() -> Vec<Vec<u8>> {
         .write_image::<tiff::encoder::colortype::Gray32Float>(12, 9, &m.data)
         .unwrap();
     out.push(c.into_inner());
+    // 8-bit LZW strips with the horizontal predictor: the layout of the TIFF fast path.
+    let mut c = Cursor::new(Vec::new());
+    let mut enc = tiff::encoder::TiffEncoder::new(&mut c)
+        .unwrap()
+        .with_predictor(tiff::tags::Predictor::Horizontal)
+        .with_compression(tiff::encoder::Compression::Lzw);
+    let mut strips = enc
+        .new_image::<tiff::encoder::colortype::RGB8>(12, 9)
+        .unwrap();
+    strips.rows_per_strip(2).unwrap();
+    strips.write_data(img.as_raw()).unwrap();
+    out.push(c.into_inner());
     out
 }
 
