@@ -5,7 +5,8 @@
 //!
 //! With `CODEC_BENCH_FRAME=path/to/real/frame` it also measures, on the prior + guided map of
 //! that frame (what `/depth` encodes by default), the EXR compressions and PNG row filters the
-//! depth encoders were chosen from, printing each one's size.
+//! depth encoders were chosen from, and the service's PNG encoders next to them, printing each
+//! one's size.
 //!
 //! `cargo bench --bench codec` (`CODEC_BENCH_FRAME=../shared/data/flsea-dev/rgb/0003.tiff
 //! cargo bench --bench codec -- alternatives`)
@@ -270,6 +271,28 @@ fn alternatives(c: &mut Criterion) {
             });
         }
     }
+    // The service's encoders on the same map and frame (Paeth and `codec::deflate`; the
+    // depth rows include quantising the map, which the rows above had done beforehand).
+    let meta = DepthMeta::inverse_relative("bench", 1.0);
+    for (name, format) in [
+        ("png16_service", DepthFormat::Png16),
+        ("colormap_service", DepthFormat::Colormap),
+    ] {
+        eprintln!(
+            "{name}: {} bytes",
+            encode_depth(&map, format, &meta).unwrap().len()
+        );
+        g.bench_function(name, |b| {
+            b.iter(|| encode_depth(black_box(&map), format, &meta).unwrap())
+        });
+    }
+    eprintln!(
+        "frame_rgb_service: {} bytes",
+        encode_image(&img, ImageFormat::Png).unwrap().len()
+    );
+    g.bench_function("frame_rgb_service", |b| {
+        b.iter(|| encode_image(black_box(&img), ImageFormat::Png).unwrap())
+    });
     g.finish();
 }
 

@@ -10,6 +10,8 @@
 //!   the decoder, and the size is checked against [`DecodeLimits`] before any pixel buffer is
 //!   allocated ([`CodecError::TooLarge`], 422). `image::Limits` (width, height, allocation)
 //!   are passed to the decoder as well. Decoding runs inside `catch_unwind`.
+//! - **LZW TIFF fast path**: 8-bit grey/RGB LZW strips (FLSea's frames) are decoded by
+//!   `tiff_lzw`; any other TIFF, and any file that path finds odd, by the `tiff` crate.
 //! - **Truncation**: a JPEG must reach its end-of-image marker (the JPEG decoder would
 //!   otherwise fill a cut-off scan with grey and succeed); a PNG that fails and lacks IEND is
 //!   reported as truncated.
@@ -17,7 +19,7 @@
 //!   rounded: `round(v·255/65535)`; float TIFF samples are clamped to [0, 1]. The EXIF/TIFF
 //!   orientation tag is applied, because outputs carry no metadata.
 //! - **Image encoding**: PNG with the Paeth filter on every row and the image data compressed
-//!   by [`deflate`] (literals and zero runs, a Huffman code per row band, bands in parallel),
+//!   by `deflate` (literals and zero runs, a Huffman code per row band, bands in parallel),
 //!   JPEG at quality 90 ([`JPEG_QUALITY`]).
 //! - **Self-describing outputs**: every depth encoder takes a [`DepthMeta`] (convention,
 //!   model, enhancement, refinement, png16 scale); PNG outputs carry it as `tEXt` chunks, EXR
@@ -313,7 +315,7 @@ pub fn read_rgb8_file(
     decode_rgb8(&bytes, limits)
 }
 
-/// Encode an 8-bit RGB image: PNG (fast DEFLATE, Paeth filter) or JPEG (quality 90).
+/// Encode an 8-bit RGB image: PNG (Paeth filter, `deflate` compression) or JPEG (quality 90).
 pub fn encode_image(img: &RgbImage, format: ImageFormat) -> Result<Vec<u8>, CodecError> {
     encode::encode_image(img, format)
 }
