@@ -71,13 +71,16 @@ where
     F: Fn(usize, &mut [u8]) + Sync,
 {
     let bands = bands.clamp(1, height.max(1));
-    let parts: Vec<Band> = (0..bands)
-        .into_par_iter()
-        .map(|b| {
-            let (r0, r1) = (height * b / bands, height * (b + 1) / bands);
-            encode_band(fill, stride, bpp, r0..r1, b + 1 == bands)
-        })
-        .collect();
+    let band = |b: usize| {
+        let (r0, r1) = (height * b / bands, height * (b + 1) / bands);
+        encode_band(fill, stride, bpp, r0..r1, b + 1 == bands)
+    };
+    // One band stays on the calling thread (the request's own pool worker).
+    let parts: Vec<Band> = if bands == 1 {
+        vec![band(0)]
+    } else {
+        (0..bands).into_par_iter().map(band).collect()
+    };
     let mut out = Vec::with_capacity(parts.iter().map(|p| p.deflate.len()).sum::<usize>() + 6);
     // CMF 0x78 (deflate, 32 KiB window), FLG 0x01: "fastest" level, check bits valid.
     out.extend_from_slice(&[0x78, 0x01]);
@@ -358,9 +361,10 @@ impl Code {
     /// A code for `counts`: every symbol gets a length (counts come from a sample, so unseen
     /// symbols can still occur), at most [`MAX_CODE_BITS`].
     fn new(counts: &[u32; LITLEN_SYMBOLS]) -> Self {
+        // Scaled back to the whole band, plus one so that every symbol has a code.
         let freq: Vec<u32> = counts
             .iter()
-            .map(|&c| c.saturating_mul(4).saturating_add(1))
+            .map(|&c| c.saturating_mul(SAMPLE_EVERY as u32).saturating_add(1))
             .collect();
         let lengths: [u8; LITLEN_SYMBOLS] = limited_lengths(&freq, MAX_CODE_BITS)
             .try_into()
