@@ -11,6 +11,7 @@
 #      --concurrency WORKERS --method M` over the FRAMES copies → its frames_per_second;
 #   3. the same through `--workers 1 --queue-capacity 1` at --concurrency 4 (overload):
 #      requests sent / frames and frames lost.
+# The server first gets one untimed client pass (its warm-up, as `bench enhance` has its own).
 # Runs 1 and 2 alternate $REPEATS times (default 3) so both see the same machine; the script
 # prints one JSON line per run and the median ratio. Uses $AQUADEPTH_BIN (default
 # target/release/aquadepth).
@@ -46,6 +47,10 @@ stop_server() { kill "$server_pid"; wait "$server_pid" 2>/dev/null || true; serv
 
 for m in $methods; do
   start_server --workers "$workers"
+  # One untimed pass first: `bench enhance` leaves out its warm-up frames, so the fresh
+  # server gets its warm-up (first allocations, page faults) outside the timed runs too.
+  "$bin" client enhance --server "$url" --concurrency "$workers" --method "$m" -o "$tmp/warm" "$tmp/in" >/dev/null 2>&1
+  rm -rf "$tmp/warm"
   for r in $(seq 1 "$repeats"); do
     bench="$("$bin" bench enhance "$img" --method "$m" --frames "$frames")"
     rm -rf "$tmp/out"
