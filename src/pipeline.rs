@@ -229,7 +229,8 @@ pub struct DepthInfo {
 impl DepthInfo {
     /// The description the encoders write into the file: convention, model, enhancement,
     /// refinement, and the png16 scale (full scale `range_max` for relative maps, millimetres
-    /// for metric ones).
+    /// for metric ones), with the map's min and max (so the colour map need not find them
+    /// again).
     pub fn meta(&self) -> codec::DepthMeta {
         let png16 = match self.convention {
             Convention::InverseRelative => codec::Png16Scale::FullScale(self.range_max),
@@ -241,6 +242,7 @@ impl DepthInfo {
             enhance: Some(self.enhance.name().to_string()),
             refine: Some(self.refine.name().to_string()),
             png16,
+            finite_range: Some((self.min, self.max)),
         }
     }
 }

@@ -144,11 +144,15 @@ fn colormap_indices_impl(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
         .collect()
 }
 
-/// Inferno over the map's own finite min..max (min → the dark end). A constant map, and
-/// every non-finite pixel, gets the colour for 0. The text chunks state the colour scale.
+/// Inferno over the map's own finite min..max (min → the dark end; taken from
+/// `meta.finite_range` when the caller has it). A constant map, and every non-finite pixel,
+/// gets the colour for 0. The text chunks state the colour scale.
 fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     let lut = inferno_lut();
-    let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
+    let (lo, hi) = meta
+        .finite_range
+        .or_else(|| map.finite_range())
+        .unwrap_or((0.0, 0.0));
     let idx = colormap_indices(&map.data, lo, hi);
     let w = map.width as usize;
     encode::png_rows(
@@ -259,6 +263,33 @@ mod tests {
         assert_eq!(colormap_indices(&data, lo, hi), want);
         assert_eq!(colormap_indices_impl(&data, lo, hi), want);
         assert!(colormap_indices(&data, 1.0, 1.0).iter().all(|&i| i == 0));
+    }
+
+    #[test]
+    fn a_given_range_is_the_maps_own() {
+        let data: Vec<f32> = (0..64 * 9)
+            .map(|i| {
+                if i % 7 == 0 {
+                    f32::NAN
+                } else {
+                    (i as f32 * 0.37).sin() + 2.0
+                }
+            })
+            .collect();
+        let map = DepthMap::new(64, 9, data);
+        let meta = DepthMeta::inverse_relative("test", 4.0);
+        let given = DepthMeta {
+            finite_range: map.finite_range(),
+            ..meta.clone()
+        };
+        let computed = colormap(&map, &meta).unwrap();
+        assert_eq!(colormap(&map, &given).unwrap(), computed);
+        // And it is what the scale follows: another range gives another image.
+        let other = DepthMeta {
+            finite_range: Some((0.0, 4.0)),
+            ..meta
+        };
+        assert_ne!(colormap(&map, &other).unwrap(), computed);
     }
 
     #[test]

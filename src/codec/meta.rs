@@ -136,6 +136,10 @@ pub struct DepthMeta {
     pub refine: Option<String>,
     /// The png16 quantisation (ignored by the other formats).
     pub png16: Png16Scale,
+    /// The map's smallest and largest finite value, when the caller already has them (the
+    /// pipeline does, for the response); the colour map's scale, computed from the map when
+    /// `None`.
+    pub finite_range: Option<(f32, f32)>,
 }
 
 impl DepthMeta {
@@ -152,6 +156,7 @@ impl DepthMeta {
             enhance: None,
             refine: None,
             png16,
+            finite_range: None,
         }
     }
 
