@@ -120,7 +120,7 @@ fn inferno_lut() -> [[u8; 3]; 256] {
 }
 
 /// The colour-table index of every sample over `lo..hi`:
-/// `round_ties_even(clamp((d − lo)/(hi − lo)·255, 0, 255))`, 0 for a non-finite sample or
+/// `round_ties_even(clamp((d − lo)·(255/(hi − lo)), 0, 255))`, 0 for a non-finite sample or
 /// when `hi ≤ lo` (rounding a value clamped to [0, 255] equals clamping the rounded value,
 /// so this is exact; f64, so no sample lands on the other side of a rounding tie).
 /// Compiled for AVX2 besides the baseline and chosen at run time (`multiversion`).
@@ -136,9 +136,10 @@ fn colormap_indices_impl(data: &[f32], lo: f32, hi: f32) -> Vec<u8> {
     if span.is_nan() || span <= 0.0 {
         return vec![0; data.len()];
     }
+    let per_unit = 255.0 / span;
     data.iter()
         .map(|&d| {
-            let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
+            let t = ((f64::from(d) - lo64) * per_unit).clamp(0.0, 255.0);
             (meta::rounded_u16(t) & meta::finite_mask(d)) as u8
         })
         .collect()
@@ -252,7 +253,7 @@ mod tests {
         let want: Vec<u8> = data
             .iter()
             .map(|&d| {
-                let t = ((f64::from(d) - lo64) / span * 255.0).clamp(0.0, 255.0);
+                let t = ((f64::from(d) - lo64) * (255.0 / span)).clamp(0.0, 255.0);
                 if d.is_finite() {
                     t.round_ties_even() as u8
                 } else {
