@@ -28,9 +28,6 @@ const BAND_MIN_BYTES: usize = 1 << 20;
 const MAX_CODE_BITS: u8 = 12;
 /// Longest code of the code-length alphabet (RFC 1951 §3.2.7).
 const MAX_CODE_LENGTH_BITS: u8 = 7;
-/// Zero runs at least this long become distance-1 matches; shorter ones stay literals (a bit
-/// or two each, less than a match). Runs are counted in whole zero words, so this is one word.
-const RUN_MIN: usize = 8;
 /// Upper bound of a block header (≈ 170 bytes) and of a block's closing bits.
 const HEADER_BYTES: usize = 512;
 /// One sampled row in this many feeds the band's symbol counts.
@@ -250,14 +247,13 @@ fn tokenize<S: Sink>(data: &[u8], sink: &mut S) {
     }
 }
 
-/// `n` zero bytes: literals when short, otherwise distance-1 matches copying the zero before
-/// them (written as a literal first unless `after_zero`).
+/// `n` zero bytes, as distance-1 matches copying the zero before them (written as a literal
+/// first unless `after_zero`). Runs are whole zero words, so `n` is 0 or at least 8, which
+/// also makes every run longer than a literal zero (a bit or two each) would be.
 #[inline(always)]
 fn zero_run<S: Sink>(sink: &mut S, n: usize, after_zero: bool) {
-    if n < RUN_MIN {
-        for _ in 0..n {
-            sink.literal(0);
-        }
+    debug_assert!(n == 0 || n >= 8);
+    if n == 0 {
         return;
     }
     let mut left = n;
@@ -266,12 +262,6 @@ fn zero_run<S: Sink>(sink: &mut S, n: usize, after_zero: bool) {
         left -= 1;
     }
     while left > 0 {
-        if left < 3 {
-            for _ in 0..left {
-                sink.literal(0);
-            }
-            return;
-        }
         // Never leave a remainder of 1 or 2, which no match can carry.
         let len = match left {
             0..=258 => left,
@@ -474,8 +464,8 @@ impl Sink for Emit<'_> {
 }
 
 /// Least-significant-bit-first bit writer. `put` adds bits while at most 63 are pending (a
-/// flush leaves at most 7); `flush` stores 8 bytes (callers [`reserve`](Self::reserve) room first) and keeps
-/// the rest.
+/// flush leaves at most 7); `flush` stores 8 bytes (callers [`reserve`](Self::reserve) room
+/// first) and keeps the rest.
 #[derive(Default)]
 struct BitWriter {
     out: Vec<u8>,

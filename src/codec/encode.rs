@@ -60,12 +60,12 @@ where
     F: Fn(usize, &mut [u8]) + Sync,
 {
     let err = |e: png::EncodingError| CodecError::Encode(format!("PNG: {e}"));
-    let stride = width as usize * bytes_per_pixel(color, depth);
+    let bpp = bytes_per_pixel(color, depth);
+    let stride = width as usize * bpp;
     if stride == 0 || height == 0 {
         return Err(CodecError::Encode(format!("PNG: a {width}×{height} image")));
     }
-    let idat =
-        super::deflate::paeth_zlib(height as usize, stride, bytes_per_pixel(color, depth), fill);
+    let idat = super::deflate::paeth_zlib(height as usize, stride, bpp, fill);
     let mut out = Vec::with_capacity(idat.len() + 1024);
     let mut enc = png::Encoder::new(&mut out, width, height);
     enc.set_color(color);

@@ -17,6 +17,7 @@ use tiff::decoder::Decoder;
 use tiff::tags::Tag;
 
 use super::DecodeLimits;
+use super::decode::{check_alloc, check_dims};
 
 /// TIFF compression code of LZW, and predictor codes (TIFF 6.0 §13, §14).
 const COMPRESSION_LZW: u64 = 5;
@@ -38,12 +39,11 @@ pub(crate) struct Decoded {
 /// also `None`, before anything is allocated, for the general decoder to refuse by name.
 pub(crate) fn decode(bytes: &[u8], limits: &DecodeLimits, extra_per_pixel: u64) -> Option<Decoded> {
     let layout = Layout::read(bytes)?;
-    let pixels = u64::from(layout.width) * u64::from(layout.height);
+    let (w, h) = (u64::from(layout.width), u64::from(layout.height));
+    check_dims(w, h, limits, "TIFF image").ok()?;
     let len = layout.stride.checked_mul(layout.height as usize)?;
-    let alloc = (len as u64).saturating_add(extra_per_pixel.saturating_mul(pixels));
-    if pixels > limits.max_pixels || alloc > limits.max_alloc_bytes {
-        return None;
-    }
+    let alloc = (len as u64).saturating_add(extra_per_pixel.saturating_mul(w * h));
+    check_alloc(alloc, limits, "TIFF image").ok()?;
     if u64::from(layout.rows_per_strip) * (layout.offsets.len() as u64) < u64::from(layout.height) {
         return None;
     }
@@ -99,7 +99,7 @@ impl Layout {
         let mut d = Decoder::new(Cursor::new(bytes)).ok()?;
         let tag = |d: &mut Decoder<_>, t: Tag| d.find_tag_unsigned::<u64>(t).ok().flatten();
         let (width, height) = d.dimensions().ok()?;
-        if tag(&mut d, Tag::Compression)? != COMPRESSION_LZW {
+        if width == 0 || height == 0 || tag(&mut d, Tag::Compression)? != COMPRESSION_LZW {
             return None;
         }
         let samples = tag(&mut d, Tag::SamplesPerPixel).unwrap_or(1);
@@ -133,7 +133,7 @@ impl Layout {
         let counts = d
             .find_tag_unsigned_vec::<u64>(Tag::StripByteCounts)
             .ok()??;
-        if offsets.len() != counts.len() || width == 0 || height == 0 {
+        if offsets.len() != counts.len() {
             return None;
         }
         let samples = samples as usize;
@@ -231,10 +231,9 @@ fn lzw_decode(src: &[u8], out: &mut [u8], want: usize) -> Option<usize> {
             return None;
         };
         if pos + l > want {
-            // More data than the strip holds: keep what fits, as libtiff does.
-            for k in 0..want - pos {
-                out[pos + k] = out[s + k];
-            }
+            // More data than the strip holds: keep what fits, as libtiff does (a cut string
+            // never reaches its own start, and the slack after `want` takes the 16-byte move).
+            copy_earlier(out, s, want - pos, pos);
             return Some(want);
         }
         if code >= CLEAR {
