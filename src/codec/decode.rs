@@ -141,6 +141,18 @@ pub(crate) fn decode_native(
                 format,
             });
         }
+        if format == Sniffed::WebP
+            && let Some(d) = super::webp_lossy::decode(bytes, limits, extra_per_pixel)
+        {
+            return Ok(Native {
+                width: d.width,
+                height: d.height,
+                color: ColorType::Rgb8,
+                buf: d.buf,
+                orientation: Orientation::NoTransforms,
+                format,
+            });
+        }
         let err = |e| map_image_error(e, format, bytes);
         let mut reader = ImageReader::with_format(Cursor::new(bytes), image_format);
         reader.limits(image_limits(limits));

@@ -12,6 +12,10 @@
 //!   are passed to the decoder as well. Decoding runs inside `catch_unwind`.
 //! - **LZW TIFF fast path**: 8-bit grey/RGB LZW strips (FLSea's frames) are decoded by
 //!   `tiff_lzw`; any other TIFF, and any file that path finds odd, by the `tiff` crate.
+//! - **Lossy WebP fast path**: a simple lossy WebP (one VP8 key frame, no alpha, no VP8X
+//!   header) is decoded by libwebp (`webp_lossy`, the only C decoder here, for speed; why it
+//!   is safe enough is in its module doc); lossless, alpha, animated or extended WebP, and
+//!   any file libwebp refuses, by the pure-Rust `image-webp`.
 //! - **Truncation**: a JPEG must reach its end-of-image marker (the JPEG decoder would
 //!   otherwise fill a cut-off scan with grey and succeed); a PNG that fails and lacks IEND is
 //!   reported as truncated.
@@ -50,6 +54,7 @@ pub mod meta;
 mod npy;
 mod sniff;
 mod tiff_lzw;
+mod webp_lossy;
 
 pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
 pub use encode::JPEG_QUALITY;

@@ -25,6 +25,8 @@ fn seeds() -> Vec<Vec<u8>> {
         img.write_to(&mut c, f).unwrap();
         out.push(c.into_inner());
     }
+    // A simple lossy WebP (image's encoder writes only lossless): the libwebp fast path.
+    out.push(lossy_webp(&img));
     // Progressive-free 16-bit RGBA PNG.
     let rgba16 = image::DynamicImage::ImageRgb8(img.clone()).into_rgba16();
     let mut c = Cursor::new(Vec::new());
@@ -54,6 +56,21 @@ fn seeds() -> Vec<Vec<u8>> {
     strips.write_data(img.as_raw()).unwrap();
     out.push(c.into_inner());
     out
+}
+
+/// `img` as a lossy WebP from libwebp's own encoder (quality 75).
+fn lossy_webp(img: &image::RgbImage) -> Vec<u8> {
+    let (w, h) = (img.width() as i32, img.height() as i32);
+    let mut out: *mut u8 = std::ptr::null_mut();
+    // SAFETY: the buffer holds w×h RGB pixels at stride 3w; libwebp allocates `out`, which is
+    // copied and then freed with WebPFree.
+    let n =
+        unsafe { libwebp_sys::WebPEncodeRGB(img.as_raw().as_ptr(), w, h, 3 * w, 75.0, &mut out) };
+    assert!(n > 0 && !out.is_null());
+    let v = unsafe { std::slice::from_raw_parts(out, n) }.to_vec();
+    unsafe { libwebp_sys::WebPFree(out.cast()) };
+    assert_eq!(&v[12..16], b"VP8 ");
+    v
 }
 
 #[derive(Debug, Clone)]
