@@ -22,7 +22,11 @@ are upsampled bilinearly to the target's size before the labeled terms, as the a
 module does.
 
 Training: AdamW, linear warm-up then cosine decay, gradient norm clipped to --clip-grad, encoder at --encoder-lr-mult × --lr
-(default 0.1 when fine-tuning, 1 from scratch); augmentation (random crop 60–100 % of the
+(default 0.1 when fine-tuning, 1 from scratch); optionally --logit-penalty × the mean variance of
+the 80 bin logits per pixel (not in the paper; 0 by default; logged as ``logit_std`` either
+way); optionally --stability W: W × the mean squared change of the map when ±--stability-noise/255
+uniform noise is added to the input (a second forward pass per step; not in the paper; off by
+default); augmentation (random crop 60–100 % of the
 area, horizontal flip, per-channel gain and gamma, sensor noise) unless --no-augment;
 deterministic for a given --seed on one device and thread count (--time-budget, if it stops a
 run early, makes the stop point depend on speed). Each epoch ends with the validation split's
@@ -296,6 +300,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--weight-decay", type=float, default=0.01)
     ap.add_argument("--warmup", type=float, default=0.05, help="warm-up fraction of the steps")
     ap.add_argument("--clip-grad", type=float, default=1.0, help="max gradient norm (0 = off)")
+    ap.add_argument(
+        "--logit-penalty",
+        type=float,
+        default=0.0,
+        help="weight of the bin-logit spread penalty (mean variance of the 80 logits per pixel); 0 = the paper's objective",
+    )
     ap.add_argument("--delta-chi2", type=float, default=losses_default("chi2"))
     ap.add_argument("--delta-data", type=float, default=losses_default("data"))
     ap.add_argument("--delta-domain", type=float, default=losses_default("domain"))
@@ -303,6 +313,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lam", type=float, default=0.85, help="data-loss balance λ (paper: 0.85)")
     ap.add_argument("--tau", default="fit", help="domain projection τ: fit (least squares on the training targets), authors, or T0,T1,T2")
     ap.add_argument("--near-m", type=float, help="target = near/depth (default: 1st percentile of valid training depths)")
+    ap.add_argument(
+        "--stability",
+        type=float,
+        default=0.0,
+        help="weight of the stability term: mean squared change of the map under ±--stability-noise/255 input noise (0 = off)",
+    )
+    ap.add_argument("--stability-noise", type=float, default=1.0, metavar="LEVELS", help="input noise of the stability term, in 8-bit levels")
     ap.add_argument("--val-fraction", type=float, default=0.2)
     ap.add_argument("--val-stems", help="comma list of stems for validation (instead of --val-fraction)")
     ap.add_argument("--max-depth", type=float, default=np.inf, help="validation metrics' max_depth")
@@ -380,6 +397,11 @@ def main(argv: list[str] | None = None) -> int:
             return (step + 1) / warm
         return 0.5 * (1 + math.cos(math.pi * (step - warm) / max(1, total_steps - warm)))
 
+    # The bin logits of the last forward pass, for the spread penalty and the log: without a
+    # bound the decoder's activations can grow until the softmax is one-hot everywhere (a
+    # constant map whose gradients vanish), which --logit-penalty prevents.
+    seen: dict[str, torch.Tensor] = {}
+    model.conv_out[0].register_forward_hook(lambda _m, _i, out: seen.__setitem__("logits", out))
     sampler = Sampler(args.seed, args.size, not args.no_augment)
     order_rng = np.random.default_rng(args.seed)
     os.makedirs(args.out, exist_ok=True)
@@ -427,6 +449,19 @@ def main(argv: list[str] | None = None) -> int:
                 lu, tu = losses.combined(pred[n_lab:], None, None, rgb[n_lab:], tau, args.deltas)
                 loss = loss + lu
                 terms["domain_unlabeled"] = tu["domain"]
+            spread = seen["logits"].var(dim=1).mean()
+            if args.logit_penalty > 0:
+                loss = loss + args.logit_penalty * spread
+            terms["logit_std"] = float(spread.detach().sqrt())
+            if args.stability > 0:
+                # A second forward on the batch with imperceptible noise added; penalising the
+                # change makes the map a smooth function of its input (stability training),
+                # which INT8 rounding inside the network also needs.
+                a = args.stability_noise / 255.0
+                noisy = (rgb + (torch.rand_like(rgb) * 2 - 1) * a).clamp(0, 1)
+                moved = (model(to_space(noisy, args.variant))[1] - pred).pow(2).mean()
+                loss = loss + args.stability * moved
+                terms["stability"] = float(moved.detach())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if args.clip_grad > 0:
