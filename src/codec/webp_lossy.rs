@@ -148,7 +148,7 @@ mod tests {
 
     #[test]
     fn decodes_like_image_webp() {
-        // Both decoders follow RFC 6386 and libwebp's fancy upsampling, so the pixels agree.
+        // Both decoders follow RFC 6386 and libwebp's fancy upsampling: the pixels are identical.
         for (w, h) in [(97, 61), (640, 480), (33, 1)] {
             let f = encode_lossy(&scene(w, h), w, h, 90.0);
             let d = decode(&f, &DecodeLimits::default(), 0).expect("simple lossy WebP");
@@ -160,7 +160,7 @@ mod tests {
                 .zip(&reference)
                 .map(|(a, b)| a.abs_diff(*b))
                 .max();
-            assert!(worst <= Some(1), "{w}x{h}: worst difference {worst:?}");
+            assert_eq!(worst, Some(0), "{w}x{h}: the decoders differ");
         }
     }
 
