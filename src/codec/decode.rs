@@ -125,30 +125,26 @@ pub(crate) fn decode_native(
         Sniffed::Exr | Sniffed::Npy => return Err(sniff::not_supported(bytes, expected)),
     };
     guarded(&what, || {
-        if format == Sniffed::Tiff
-            && let Some(d) = super::tiff_lzw::decode(bytes, limits, extra_per_pixel)
-        {
-            return Ok(Native {
-                width: d.width,
-                height: d.height,
-                color: if d.samples == 3 {
+        // Fast paths for the commonest camera files; `None` hands the file to `image`.
+        let fast = match format {
+            Sniffed::Tiff => super::tiff_lzw::decode(bytes, limits, extra_per_pixel).map(|d| {
+                let color = if d.samples == 3 {
                     ColorType::Rgb8
                 } else {
                     ColorType::L8
-                },
-                buf: d.buf,
-                orientation: Orientation::NoTransforms,
-                format,
-            });
-        }
-        if format == Sniffed::WebP
-            && let Some(d) = super::webp_lossy::decode(bytes, limits, extra_per_pixel)
-        {
+                };
+                (d.width, d.height, color, d.buf)
+            }),
+            Sniffed::WebP => super::webp_lossy::decode(bytes, limits, extra_per_pixel)
+                .map(|d| (d.width, d.height, ColorType::Rgb8, d.buf)),
+            _ => None,
+        };
+        if let Some((width, height, color, buf)) = fast {
             return Ok(Native {
-                width: d.width,
-                height: d.height,
-                color: ColorType::Rgb8,
-                buf: d.buf,
+                width,
+                height,
+                color,
+                buf,
                 orientation: Orientation::NoTransforms,
                 format,
             });
