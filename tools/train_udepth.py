@@ -482,7 +482,8 @@ def main(argv: list[str] | None = None) -> int:
         score = vm.get("abs_rel", train_terms.get("loss", math.inf))
         entry = {"epoch": epoch + 1, "step": step, "elapsed_s": round(time.time() - t_start, 1), "train": train_terms, "val": vm}
         log["epochs"].append(entry)
-        msg = " ".join(f"{k} {v:.4f}" for k, v in train_terms.items())
+        # (the stability term is ~1e-5: fixed-point would print it as 0.0000)
+        msg = " ".join(f"{k} {v:.4f}" if abs(v) >= 1e-3 or v == 0 else f"{k} {v:.3e}" for k, v in train_terms.items())
         vmsg = " ".join(f"{k} {vm[k]:.4f}" for k in ("loss", "abs_rel", "rmse", "delta1", "pred_std") if k in vm)
         print(f"epoch {epoch + 1}: train {msg} | val {vmsg or '-'} | {entry['elapsed_s']:.0f}s", flush=True)
         torch.save(model.state_dict(), os.path.join(args.out, "last.pth"))
