@@ -13,6 +13,11 @@ VNNI/AMX kernels run). The result is compared with the source graph on held-out 
 [0, 1] depth output exceeds --max-dev (default 0.01): manifest.toml is then not written
 (manifest.rejected.toml is left instead).
 
+Before quantising, the wider half of each decoder concat [upsampled, skip] is shrunk towards
+the other (--equalize-concats, exact in fp32: one uint8 scale reads the whole concat, and the
+skip into up5 spans ~6x the upsampled path's range on the trained stand-in);
+--self-check checks that rewrite on two small graphs and exits.
+
 Diagnostics (printed, and the deviations recorded in the manifest's comments):
 
 - conditioning (held-out frames): the fp32 graph's own deviation when its input is perturbed
@@ -35,7 +40,7 @@ Accuracy options: --keep-fp32 (node groups or name prefixes left in fp32; defaul
 head,transformer,stem,auto: the fast set, widened by 'auto' only when it misses the target), --calib-method minmax|percentile|entropy, --bias-correction (fold
 each conv's int8 weight-rounding bias into its fp32 bias before quantising), --activations
 u16 (16-bit activations: ONNX Runtime's CPU provider has no 16-bit conv kernels, so they run
-as fp32 with extra Q/DQ — slower than the fp32 graph). docs/models.md §6 has the measurements.
+as fp32 with extra Q/DQ — slower than the fp32 graph). docs/models.md §8 has the measurements.
 """
 
 from __future__ import annotations
@@ -58,8 +63,11 @@ from udepth.ptq import (
     channel_means,
     conv_macs,
     correct_weight_rounding_bias,
+    decoder_concats,
+    equalize_decoder_concats,
     input_noise_deviation,
     split_decoder_concats,
+    tensor_ranges,
 )
 
 # Node-name prefixes of the TorchScript export (module paths), grouped for --keep-fp32.
@@ -163,6 +171,13 @@ def bench(src: str, dst: str, inp: str, out: str, x: np.ndarray, rounds: int) ->
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    if "--self-check" in sys.argv[1:]:
+        from udepth.ptq import equalize_self_check
+
+        fails = equalize_self_check()
+        print("self-check: " + ("all passed" if not fails else f"{len(fails)} FAILED: {', '.join(fails)}"))
+        return 1 if fails else 0
+    ap.add_argument("--self-check", action="store_true", help="check --equalize-concats on a small graph and exit")
     ap.add_argument("--src", required=True, help="fp32 folder from export_udepth.py")
     ap.add_argument("--out", required=True)
     ap.add_argument("--name", help="manifest name (default: <source name>-int8)")
@@ -178,7 +193,8 @@ def main() -> int:
     ap.add_argument(
         "--calib-cache",
         help="JSON file of calibrated tensor ranges: written when absent, reused when present "
-        "(same --calib-method; ranges of the source graph, so delete it when the source or --split-concat changes)",
+        "(same --calib-method; ranges of the graph handed to the quantiser, so delete it when the source, "
+        "--split-concat or --equalize-concats changes)",
     )
     ap.add_argument(
         "--keep-fp32",
@@ -226,6 +242,14 @@ def main() -> int:
         help="rewrite each decoder block's conv over [upsampled, skip] as two convs + Add (exact in fp32), "
         "so each input gets its own int8 scale",
     )
+    ap.add_argument(
+        "--equalize-concats",
+        type=float,
+        default=0.5,
+        metavar="ALPHA",
+        help="before quantising, shrink the wider half of each decoder concat [upsampled, skip] by "
+        "(its range / the other's) ** ALPHA (exact in fp32; udepth/ptq.py equalize_decoder_concats; 0 = off)",
+    )
     ap.add_argument("--eval-dir", action="append", help="folder of real images for the deviation check (repeatable)")
     ap.add_argument("--eval-synthetic", type=int, default=4)
     ap.add_argument("--max-dev", type=float, default=0.01, help="fail above this max |int8 - fp32|")
@@ -239,7 +263,13 @@ def main() -> int:
     ap.add_argument(
         "--sensitivity", action="store_true", help="also quantise each block alone and report the deviation it causes"
     )
-    ap.add_argument("--sensitivity-frames", type=int, default=6, help="held-out frames used by --sensitivity")
+    ap.add_argument(
+        "--sensitivity-frames",
+        type=int,
+        default=16,
+        help="calibration frames the per-block scan and 'auto' judge by (default 16: with 6, 'auto' met its "
+        "target on them and the held-out gate still failed)",
+    )
     ap.add_argument("--bench", type=int, default=0, metavar="ROUNDS", help="time fp32 vs int8 interleaved")
     args = ap.parse_args()
 
@@ -277,10 +307,12 @@ def main() -> int:
             + f", activations {args.activations}, weights int8 per channel"
             + f", bias correction {'on' if args.bias_correction else 'off'}"
             + (", decoder concats split" if args.split_concat else "")
+            + (f", concats equalised ({', '.join(equalized)})" if equalized else "")
             + f", fp32 kept: {', '.join(g for g in groups if not g.startswith('-')) or 'none'}"
             + "".join(f", back in int8: {g[1:]}" for g in groups if g.startswith("-"))
         )
 
+    equalized: list[str] = []
     settings = settings_text()
 
     # held-out frames (different seed; optional real images), raw and stretched
@@ -302,10 +334,20 @@ def main() -> int:
             onnx.save(model, pre)
             del model
             print(f"split the concat input of {k} decoder convs")
-        names = [n.name for n in onnx.load(pre, load_external_data=False).graph.node]
-        exclude = [n for n in names if any(m(n) for m in matchers)]
         calib = frames_from(args.calib_dir, args.calib_synthetic, 1001, w, h, args.calib_limit)
         calib += [stretch(f) for f in calib]
+        if args.equalize_concats > 0:
+            model = onnx.load(pre)
+            want = sorted({t for _cat, _conv, up, skip in decoder_concats(model) for t in (up, skip)})
+            if want:
+                feeds = ({inp: batch_nchw([f], space)} for f in calib)
+                changed = equalize_decoder_concats(model, tensor_ranges(pre, want, feeds), args.equalize_concats)
+                onnx.save(model, pre)
+                equalized += [f"{c.split('/')[2]} {side} 1/{f:.2f}" for c, side, f in changed]
+                settings = settings_text()
+            del model
+        names = [n.name for n in onnx.load(pre, load_external_data=False).graph.node]
+        exclude = [n for n in names if any(m(n) for m in matchers)]
         cache = args.calib_cache or os.path.join(tmp, "ranges.json")
         reused = os.path.isfile(cache)
         print(

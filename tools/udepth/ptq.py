@@ -194,3 +194,258 @@ def split_decoder_concats(model) -> int:
             model.graph.node.insert(idx - 1 + k if idx > 0 else k, node)
         done += 1
     return done
+
+
+def tensor_ranges(
+    model: str | bytes, tensors: list[str], feeds: Iterable[dict], threads: int = 2
+) -> dict[str, tuple[float, float]]:
+    """(min, max) of each named tensor over the feeds (the graph, a path or serialised bytes,
+    run with them as outputs)."""
+    import onnx
+
+    m = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(model)
+    have = {o.name for o in m.graph.output}
+    for t in tensors:
+        if t not in have:
+            m.graph.output.append(onnx.ValueInfoProto(name=t))
+    sess = _session(m.SerializeToString(), threads)
+    del m
+    out: dict[str, tuple[float, float]] = {}
+    for feed in feeds:
+        for t, o in zip(tensors, sess.run(tensors, feed)):
+            lo, hi = float(o.min()), float(o.max())
+            if t in out:
+                lo, hi = min(lo, out[t][0]), max(hi, out[t][1])
+            out[t] = (lo, hi)
+    if not out:
+        raise ValueError("no frames")
+    return out
+
+
+def decoder_concats(model) -> list[tuple]:
+    """(concat node, its conv, upsampled input, skip input) for each decoder block."""
+    consumers: dict[str, list] = {}
+    producer = {}
+    for n in model.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+        for o in n.output:
+            producer[o] = n
+    out = []
+    for cat in model.graph.node:
+        if cat.op_type != "Concat" or len(cat.input) != 2 or not cat.name.startswith("/decoder/up"):
+            continue
+        up, skip = cat.input
+        if producer.get(up) is None or producer[up].op_type != "Resize":
+            continue
+        convs = [c for c in consumers.get(cat.output[0], []) if c.op_type != "Shape"]
+        if len(convs) == 1 and convs[0].op_type == "Conv":
+            out.append((cat, convs[0], up, skip))
+    return out
+
+
+def equalize_decoder_concats(
+    model, ranges: dict[str, tuple[float, float]], alpha: float = 0.5
+) -> list[tuple[str, str, float]]:
+    """Shrink the wider half of each decoder block's concatenation towards the narrower one;
+    exact in fp32. Returns (concat name, "skip" or "up", factor) for each change.
+
+    A conv reads its whole input with one uint8 scale, so in ``convA(concat[up, skip])`` the
+    wider half sets the step for both: on the trained stand-in the skip before ``up5`` spans
+    21 against the upsampled path's 3.6, and that one rounding was the largest single source
+    of INT8 error (alone, 0.015 of the map's max deviation). The wider tensor is divided by
+    ``s = (wide range / narrow range) ** alpha`` where it is produced and multiplied back where
+    it is read:
+
+    - a skip is written by a linear conv (MobileNetV2's projections), or by a residual Add of
+      such convs: their rows and biases take 1/s, every other conv reading those tensors takes
+      s on its weights (a residual branch that does both keeps its weights, its bias shrinks);
+    - the upsampled path is the previous block's conv → LeakyReLU → bilinear Resize, all
+      positively homogeneous: that conv's rows and bias take 1/s;
+    - ``convA``'s columns of that half take s.
+
+    One number per tensor, so every conv's per-output-channel int8 weight scales stay as they
+    were except ``convA``'s, whose scaled columns grow by ``s`` relative to the others:
+    ``alpha`` balances that weight rounding against the activation rounding (0.5, the geometric
+    mean, as in cross-layer equalisation; 1 matches the ranges). A half made any other way, or
+    read by anything but a conv, a node of its own chain or ``Shape``, is left alone.
+    """
+    from onnx import numpy_helper
+
+    inits = {i.name: i for i in model.graph.initializer}
+    consumers: dict[str, list] = {}
+    producer = {}
+    uses: dict[str, int] = {}
+    for n in model.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+            uses[i] = uses.get(i, 0) + 1
+        for o in n.output:
+            producer[o] = n
+
+    def chain(t: str, convs: list, passed: list, tensors: list) -> bool:
+        """The linear producers of ``t``: convs write it; Adds pass the scale to both inputs,
+        Resize and LeakyRelu/Relu (positively homogeneous) to their data input."""
+        p = producer.get(t)
+        tensors.append(t)
+        if p is None:
+            return False
+        if p.op_type == "Conv" and p.input[1] in inits:
+            convs.append(p)
+            return True
+        if p.op_type == "Add":
+            passed.append(p)
+            return all(chain(i, convs, passed, tensors) for i in p.input)
+        if p.op_type in ("Resize", "LeakyRelu", "Relu"):
+            passed.append(p)
+            return chain(p.input[0], convs, passed, tensors)
+        return False
+
+    def arr(name: str) -> np.ndarray:
+        return numpy_helper.to_array(inits[name]).astype(np.float32)
+
+    def put(name: str, a: np.ndarray) -> None:
+        inits[name].CopyFrom(numpy_helper.from_array(a.astype(np.float32), name))
+
+    def width(t: str) -> float:
+        return max(ranges[t][1], 0.0) - min(ranges[t][0], 0.0)
+
+    done = []
+    for cat, conv_a, up, skip in decoder_concats(model):
+        if up not in ranges or skip not in ranges or min(width(up), width(skip)) <= 0:
+            continue
+        wide, narrow, side = (skip, up, "skip") if width(skip) > width(up) else (up, skip, "up")
+        s = float((width(wide) / width(narrow)) ** alpha)
+        if s < 1.05:
+            continue
+        convs, passed, tensors = [], [], []
+        if not chain(wide, convs, passed, tensors):
+            continue
+        readers, ok = [], True
+        for t in tensors:
+            for c in consumers.get(t, []):
+                if c in passed or c is cat or c.op_type == "Shape":
+                    continue
+                if c.op_type == "Conv" and c.input[0] == t and c.input[1] in inits:
+                    readers.append(c)
+                else:
+                    ok = False
+        # weight multipliers: producers write 1/s, readers take it back (a conv that does both,
+        # the residual branch of an Add, keeps its weights; its bias shrinks)
+        mult: dict[str, float] = {}
+        for p in convs:
+            mult[p.input[1]] = mult.get(p.input[1], 1.0) / s
+        for c in readers:
+            mult[c.input[1]] = mult.get(c.input[1], 1.0) * s
+        if not ok or any(uses[n] != 1 for n in [*mult, conv_a.input[1]]) or conv_a.input[1] in mult:
+            continue  # (a weight shared with another node cannot be scaled for one of them)
+        for name, f in mult.items():
+            put(name, arr(name) * f)
+        for p in convs:
+            if len(p.input) > 2 and p.input[2]:
+                bias = arr(p.input[2]) / s
+                if uses[p.input[2]] == 1:
+                    put(p.input[2], bias)
+                else:  # the exporter shares equal biases (zero vectors) between convs: give this one its own
+                    name = f"{p.name}/bias_equalized"
+                    model.graph.initializer.append(numpy_helper.from_array(bias, name))
+                    inits[name] = model.graph.initializer[-1]
+                    uses[p.input[2]] -= 1
+                    uses[name] = 1
+                    p.input[2] = name
+        w = arr(conv_a.input[1])
+        c = arr(convs[0].input[1]).shape[0]  # the half's channels: its producers' outputs
+        if side == "skip":
+            w[:, w.shape[1] - c :] *= s
+        else:
+            w[:, :c] *= s
+        put(conv_a.input[1], w)
+        done.append((cat.name, side, s))
+    return done
+
+
+def equalize_self_check() -> list[str]:
+    """Small graphs shaped like a UDepth decoder block: the skip is a residual Add of two convs,
+    read by a third conv; the upsampled path is conv → LeakyReLU → Resize; both are
+    concatenated into ``convA``. Once with the skip wider, once with the upsampled path wider.
+    Returns the names of the failed checks (printed as they run)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    fails = []
+
+    def check(name: str, ok: bool, detail: str) -> None:
+        print(f"  {'ok ' if ok else 'FAIL'} {name}: {detail}")
+        if not ok:
+            fails.append(name)
+
+    for wide, gain_skip, gain_up in (("skip", 4.0, 0.3), ("up", 0.2, 6.0)):
+        rng = np.random.default_rng(3)
+        f32 = lambda *s: rng.normal(0, 1, s).astype(np.float32)  # noqa: E731
+        w = {
+            "wp": f32(4, 3, 1, 1) * gain_skip,
+            "bp": f32(4),
+            "wq": f32(4, 4, 3, 3) * 0.5,
+            "bq": f32(4),
+            "wr": f32(2, 4, 1, 1),
+            "br": f32(2),
+            "wd": f32(2, 2, 1, 1) * gain_up,
+            "bd": f32(2),
+            "wa": f32(3, 6, 3, 3),
+            "ba": f32(3),
+            "scales": np.array([1, 1, 2, 2], np.float32),
+        }
+        conv = lambda i, wt, b, o, name, pad=0: helper.make_node(  # noqa: E731
+            "Conv", [i, wt, b], [o], name=name, pads=[pad] * 4
+        )
+        nodes = [
+            conv("x", "wp", "bp", "p", "/encoder/features.1/conv/Conv"),
+            conv("p", "wq", "bq", "q", "/encoder/features.2/conv/Conv", 1),
+            helper.make_node("Add", ["p", "q"], ["skip"], name="/encoder/features.2/Add"),
+            conv("skip", "wr", "br", "r", "/encoder/features.3/conv/Conv"),
+            conv("d", "wd", "bd", "dc", "/decoder/up4/convB/Conv"),
+            helper.make_node("LeakyRelu", ["dc"], ["dl"], name="/decoder/up4/leakyreluB/LeakyRelu", alpha=0.2),
+            helper.make_node("Resize", ["dl", "", "scales"], ["up"], name="/decoder/up5/Resize", mode="linear"),
+            helper.make_node("Concat", ["up", "skip"], ["cat"], name="/decoder/up5/Concat_2", axis=1),
+            conv("cat", "wa", "ba", "a", "/decoder/up5/convA/Conv", 1),
+        ]
+        graph = helper.make_graph(
+            nodes,
+            "g",
+            [
+                helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 8, 8]),
+                helper.make_tensor_value_info("d", TensorProto.FLOAT, [1, 2, 4, 4]),
+            ],
+            [helper.make_tensor_value_info(t, TensorProto.FLOAT, None) for t in ("a", "r")],
+            [numpy_helper.from_array(v, k) for k, v in w.items()],
+        )
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+        model.ir_version = 8
+        feeds = [{"x": f32(1, 3, 8, 8), "d": f32(1, 2, 4, 4)} for _ in range(3)]
+        before = model.SerializeToString()
+        ranges = tensor_ranges(before, ["up", "skip"], feeds, threads=1)
+        width = {t: max(ranges[t][1], 0) - min(ranges[t][0], 0) for t in ("up", "skip")}
+        narrow = "up" if wide == "skip" else "skip"
+        want = (width[wide] / width[narrow]) ** 0.5
+        done = equalize_decoder_concats(model, ranges, 0.5)
+        after = model.SerializeToString()
+        check(
+            f"wide {wide}: that half equalised, factor (range ratio) ** 0.5",
+            len(done) == 1 and done[0][1] == wide and abs(done[0][2] - want) < 1e-6,
+            f"{done} vs {want:.4f}",
+        )
+        a, b = _session(before, 1), _session(after, 1)
+        dev = max(
+            float(np.abs(x - y).max() / (np.abs(x).max() + 1e-9))
+            for f in feeds
+            for x, y in zip(a.run(None, f), b.run(None, f))
+        )
+        check(f"wide {wide}: outputs unchanged (relative)", dev < 1e-5, f"{dev:.2e}")
+        new = tensor_ranges(after, [wide, narrow], feeds, threads=1)
+        got = {t: max(new[t][1], 0) - min(new[t][0], 0) for t in (wide, narrow)}
+        check(
+            f"wide {wide}: its range divided by the factor, the other's kept",
+            abs(got[wide] * want - width[wide]) < 1e-4 * width[wide]
+            and abs(got[narrow] - width[narrow]) < 1e-5 * width[narrow],
+            f"{got[wide]:.4f} × {want:.4f} vs {width[wide]:.4f}; {got[narrow]:.4f} vs {width[narrow]:.4f}",
+        )
+    return fails
