@@ -29,17 +29,21 @@ def _session(model, threads: int):
     return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
 
 
-def channel_means(model_path: str, tensors: list[str], feeds: Iterable[dict], threads: int = 2) -> list[np.ndarray]:
-    """Mean over batch and space of each named NCHW tensor, averaged over the feeds."""
+def _probe(model: str | bytes, tensors: list[str], threads: int):
+    """A session of the graph (a path or serialised bytes) with ``tensors`` added as outputs."""
     import onnx
 
-    m = onnx.load(model_path)
+    m = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(model)
     have = {o.name for o in m.graph.output}
     for t in tensors:
         if t not in have:
             m.graph.output.append(onnx.ValueInfoProto(name=t))
-    sess = _session(m.SerializeToString(), threads)
-    del m
+    return _session(m.SerializeToString(), threads)
+
+
+def channel_means(model_path: str, tensors: list[str], feeds: Iterable[dict], threads: int = 2) -> list[np.ndarray]:
+    """Mean over batch and space of each named NCHW tensor, averaged over the feeds."""
+    sess = _probe(model_path, tensors, threads)
     acc: list[np.ndarray] | None = None
     n = 0
     for feed in feeds:
@@ -201,15 +205,7 @@ def tensor_ranges(
 ) -> dict[str, tuple[float, float]]:
     """(min, max) of each named tensor over the feeds (the graph, a path or serialised bytes,
     run with them as outputs)."""
-    import onnx
-
-    m = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(model)
-    have = {o.name for o in m.graph.output}
-    for t in tensors:
-        if t not in have:
-            m.graph.output.append(onnx.ValueInfoProto(name=t))
-    sess = _session(m.SerializeToString(), threads)
-    del m
+    sess = _probe(model, tensors, threads)
     out: dict[str, tuple[float, float]] = {}
     for feed in feeds:
         for t, o in zip(tensors, sess.run(tensors, feed)):
