@@ -41,6 +41,17 @@ def _probe(model: str | bytes, tensors: list[str], threads: int):
     return _session(m.SerializeToString(), threads)
 
 
+def _links(model) -> tuple[dict, dict[str, list]]:
+    """(producer of each tensor, consumers of each tensor: one entry per input slot)."""
+    producer, consumers = {}, {}
+    for n in model.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+        for o in n.output:
+            producer[o] = n
+    return producer, consumers
+
+
 def channel_means(model_path: str, tensors: list[str], feeds: Iterable[dict], threads: int = 2) -> list[np.ndarray]:
     """Mean over batch and space of each named NCHW tensor, averaged over the feeds."""
     sess = _probe(model_path, tensors, threads)
@@ -151,17 +162,14 @@ def split_decoder_concats(model) -> int:
             chans[vi.name] = dims[1].dim_value
             spatial[vi.name] = (dims[2].dim_value, dims[3].dim_value)
     inits = {i.name: i for i in model.graph.initializer}
-    consumers: dict[str, list] = {}
-    for n in model.graph.node:
-        for i in n.input:
-            consumers.setdefault(i, []).append(n)
+    producer, consumers = _links(model)
     done = 0
     nodes = list(model.graph.node)
     for conv in nodes:
         if conv.op_type != "Conv" or not conv.name.endswith("/convA/Conv") or len(conv.input) != 3:
             continue
-        cat = next((n for n in nodes if n.op_type == "Concat" and n.output[0] == conv.input[0]), None)
-        if cat is None or len(cat.input) != 2 or len(consumers.get(cat.output[0], [])) != 1:
+        cat = producer.get(conv.input[0])
+        if cat is None or cat.op_type != "Concat" or len(cat.input) != 2 or len(consumers.get(cat.output[0], [])) != 1:
             continue
         up, skip = cat.input
         if skip not in chans:  # (the Resize output's shape is not inferred; the skip's is)
@@ -220,13 +228,7 @@ def tensor_ranges(
 
 def decoder_concats(model) -> list[tuple]:
     """(concat node, its conv, upsampled input, skip input) for each decoder block."""
-    consumers: dict[str, list] = {}
-    producer = {}
-    for n in model.graph.node:
-        for i in n.input:
-            consumers.setdefault(i, []).append(n)
-        for o in n.output:
-            producer[o] = n
+    producer, consumers = _links(model)
     out = []
     for cat in model.graph.node:
         if cat.op_type != "Concat" or len(cat.input) != 2 or not cat.name.startswith("/decoder/up"):
@@ -269,15 +271,7 @@ def equalize_decoder_concats(
     from onnx import numpy_helper
 
     inits = {i.name: i for i in model.graph.initializer}
-    consumers: dict[str, list] = {}
-    producer = {}
-    uses: dict[str, int] = {}
-    for n in model.graph.node:
-        for i in n.input:
-            consumers.setdefault(i, []).append(n)
-            uses[i] = uses.get(i, 0) + 1
-        for o in n.output:
-            producer[o] = n
+    producer, consumers = _links(model)
 
     def chain(t: str, convs: list, passed: list, tensors: list) -> bool:
         """The linear producers of ``t``: convs write it; Adds pass the scale to both inputs,
@@ -333,24 +327,24 @@ def equalize_decoder_concats(
             mult[p.input[1]] = mult.get(p.input[1], 1.0) / s
         for c in readers:
             mult[c.input[1]] = mult.get(c.input[1], 1.0) * s
-        if not ok or any(uses[n] != 1 for n in [*mult, conv_a.input[1]]) or conv_a.input[1] in mult:
+        if not ok or any(len(consumers[n]) != 1 for n in [*mult, conv_a.input[1]]) or conv_a.input[1] in mult:
             continue  # (a weight shared with another node cannot be scaled for one of them)
         for name, f in mult.items():
             put(name, arr(name) * f)
         for p in convs:
             if len(p.input) > 2 and p.input[2]:
                 bias = arr(p.input[2]) / s
-                if uses[p.input[2]] == 1:
+                if len(consumers[p.input[2]]) == 1:
                     put(p.input[2], bias)
                 else:  # the exporter shares equal biases (zero vectors) between convs: give this one its own
                     name = f"{p.name}/bias_equalized"
                     model.graph.initializer.append(numpy_helper.from_array(bias, name))
                     inits[name] = model.graph.initializer[-1]
-                    uses[p.input[2]] -= 1
-                    uses[name] = 1
+                    consumers[p.input[2]].remove(p)
+                    consumers[name] = [p]
                     p.input[2] = name
         w = arr(conv_a.input[1])
-        c = arr(convs[0].input[1]).shape[0]  # the half's channels: its producers' outputs
+        c = inits[convs[0].input[1]].dims[0]  # the half's channels: its producers' outputs
         if side == "skip":
             w[:, w.shape[1] - c :] *= s
         else:
