@@ -14,17 +14,12 @@
 //! admitted when nothing else holds the budget (so a budget below the body limit never locks
 //! a large, valid upload out for ever); it is still bounded by the body limit.
 //!
-//! A refused body is still read, and thrown away chunk by chunk ([`discard_body`]): closing a
-//! connection while the client is still writing makes the peer's kernel answer with a reset,
-//! and a reset can destroy the 503 before the client has read it (the client then sees a
-//! broken connection instead of `Retry-After`). Discarding holds one chunk at a time, so it
-//! costs bandwidth, not memory; it stops at the body limit or after [`DISCARD_DEADLINE`].
+//! A refused body is still read and thrown away, so that the 503 reaches a client that is
+//! still writing (`http::linger`, which does this for every early answer).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Duration;
 
-use axum::body::Body;
 use axum::extract::{Request, State};
 use axum::http::header;
 use axum::middleware::Next;
@@ -127,39 +122,12 @@ pub async fn admit_body(State(state): State<AppState>, req: Request, next: Next)
     let Some(permit) = budget.try_acquire(bytes) else {
         metrics::counter!("aquadepth_rejections_total", "pool" => "http", "reason" => "memory_budget")
             .increment(1);
-        tokio::spawn(discard_body(
-            req.into_body(),
-            state.config().max_body_bytes,
-            DISCARD_DEADLINE,
-        ));
         return Problem::from_kind(ErrorKind::Overloaded, budget.refusal(bytes, "request"))
             .into_response();
     };
     let res = next.run(req).await;
     drop(permit);
     res
-}
-
-/// How long a refused body is read and thrown away before its connection is let go.
-pub const DISCARD_DEADLINE: Duration = Duration::from_secs(10);
-
-/// Read `body` to its end and drop every chunk, stopping after `max_bytes` or `deadline`
-/// (whichever comes first); returns the bytes read. Run in its own task next to a refusal,
-/// so the refusal is written while the client finishes sending.
-pub async fn discard_body(body: Body, max_bytes: usize, deadline: Duration) -> usize {
-    use futures_util::StreamExt;
-    let mut data = body.into_data_stream();
-    let mut read = 0usize;
-    let _ = tokio::time::timeout(deadline, async {
-        while read <= max_bytes {
-            match data.next().await {
-                Some(Ok(chunk)) => read += chunk.len(),
-                _ => break,
-            }
-        }
-    })
-    .await;
-    read
 }
 
 #[cfg(test)]
@@ -178,28 +146,6 @@ mod tests {
         assert_eq!(b.held(), 40);
         drop(c);
         assert_eq!(b.held(), 0);
-    }
-
-    #[tokio::test]
-    async fn discarding_reads_to_the_end_and_stops_at_the_limit() {
-        let chunks = || {
-            let parts = (0..10).map(|_| Ok::<_, std::io::Error>(vec![0u8; 1000]));
-            Body::from_stream(futures_util::stream::iter(parts))
-        };
-        let long = Duration::from_secs(5);
-        assert_eq!(discard_body(chunks(), 1 << 20, long).await, 10_000);
-        // Past the limit it stops at the first chunk over it.
-        assert_eq!(discard_body(chunks(), 2500, long).await, 3000);
-        // A body that never ends is let go at the deadline.
-        let stalled = Body::from_stream(futures_util::stream::pending::<
-            Result<Vec<u8>, std::io::Error>,
-        >());
-        let t0 = std::time::Instant::now();
-        assert_eq!(
-            discard_body(stalled, 1000, Duration::from_millis(50)).await,
-            0
-        );
-        assert!(t0.elapsed() < Duration::from_secs(5));
     }
 
     #[test]

@@ -123,15 +123,6 @@ pub async fn problem_errors(req: Request, next: Next) -> Response {
         }
     }
     parts.headers.remove(header::CONTENT_LENGTH);
-    if status == StatusCode::PAYLOAD_TOO_LARGE {
-        // The rest of the body was never read, so this connection cannot carry another
-        // request: say so, or a client that pools connections sends its next request into a
-        // socket the server is closing and loses it.
-        parts.headers.insert(
-            header::CONNECTION,
-            header::HeaderValue::from_static("close"),
-        );
-    }
     Response::from_parts(parts, fresh_body)
 }
 

@@ -3,7 +3,8 @@
 //! Handlers parse the request (query, raw body or multipart, content negotiation), call the
 //! shared pipeline operation, and write the response and its headers; all CPU work happens in
 //! the pipeline's pools, never on the reactor threads. Middleware, outermost first:
-//! request id + tracing span → request metrics → problem+json for every error → panic
+//! lingering close (an unread request body is still read, so early answers reach the client)
+//! → request id + tracing span → request metrics → problem+json for every error → panic
 //! containment (500, the process stays up) → request time limit → API keys → body limit.
 //!
 //! [`serve`] runs the router on a bound listener until a shutdown future resolves, then flips
@@ -34,6 +35,7 @@ pub mod headers;
 pub mod health;
 pub mod input;
 pub mod layers;
+pub mod linger;
 pub mod metrics;
 pub mod models;
 pub mod openapi;
@@ -107,6 +109,9 @@ pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
         .layer(from_fn(layers::problem_errors))
         .layer(from_fn(metrics::track))
         .layer(from_fn(layers::request_id))
+        // outermost: whatever was answered before the body was read, the body is still read
+        // and dropped, so the answer reaches a client that is still writing (see `linger`)
+        .layer(from_fn_with_state(state.clone(), linger::linger))
         .with_state(state)
 }
 

@@ -175,3 +175,163 @@ async fn bodies_past_the_memory_budget_get_503_with_retry_after() {
     assert_eq!(res.status(), 200);
     s.stop().await;
 }
+
+/// Send a whole request (headers, then every byte of `body`) before reading anything back, as
+/// Python's `http.client` and `requests` do; returns the raw response text, or why the
+/// exchange broke (a reset while writing or reading loses the response for such a client).
+async fn send_all_then_read(
+    s: &Server,
+    path: &str,
+    headers: &str,
+    body: &[u8],
+) -> Result<String, String> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut sock = tokio::net::TcpStream::connect(s.addr).await.unwrap();
+    let head = format!(
+        "POST {path} HTTP/1.1\r\nhost: {}\r\ncontent-type: image/png\r\ncontent-length: {}\r\n{headers}connection: close\r\n\r\n",
+        s.addr,
+        body.len()
+    );
+    sock.write_all(head.as_bytes())
+        .await
+        .map_err(|e| format!("writing the headers: {e}"))?;
+    for chunk in body.chunks(64 * 1024) {
+        sock.write_all(chunk)
+            .await
+            .map_err(|e| format!("writing the body: {e}"))?;
+    }
+    let mut raw = Vec::new();
+    sock.read_to_end(&mut raw)
+        .await
+        .map_err(|e| format!("reading the response: {e}"))?;
+    Ok(String::from_utf8_lossy(&raw).into_owned())
+}
+
+/// One HTTP/1.1 response with a `Content-Length` body, read from a kept-alive socket.
+async fn read_one_response(sock: &mut tokio::net::TcpStream) -> String {
+    use tokio::io::AsyncReadExt;
+    let mut raw = Vec::new();
+    let mut byte = [0u8; 1];
+    while !raw.ends_with(b"\r\n\r\n") {
+        assert_eq!(
+            sock.read(&mut byte).await.unwrap(),
+            1,
+            "connection closed mid-headers"
+        );
+        raw.push(byte[0]);
+    }
+    let head = String::from_utf8_lossy(&raw).into_owned();
+    let len: usize = head
+        .lines()
+        .find_map(|l| {
+            l.to_ascii_lowercase()
+                .strip_prefix("content-length:")
+                .map(|v| v.trim().parse().unwrap())
+        })
+        .expect("a content-length");
+    let mut body = vec![0u8; len];
+    sock.read_exact(&mut body).await.unwrap();
+    head + &String::from_utf8_lossy(&body)
+}
+
+/// A refusal sent before the body is read (a wrong API key, a body over the limit by its
+/// `Content-Length`, an unknown path) still reaches a client that writes its whole body
+/// first: the server reads and drops the rest instead of closing on it, which would reset
+/// the connection and lose the answer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refusals_reach_clients_that_send_the_whole_body_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let keys = dir.path().join("keys.txt");
+    std::fs::write(&keys, "good-key\n").unwrap();
+    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let body = vec![7u8; 12 << 20];
+    for _ in 0..3 {
+        let text = send_all_then_read(&s, "/enhance", "authorization: Bearer wrong\r\n", &body)
+            .await
+            .unwrap_or_else(|e| panic!("401 lost: {e}"));
+        assert!(
+            text.starts_with("HTTP/1.1 401"),
+            "{}",
+            &text[..text.len().min(300)]
+        );
+        assert!(text.contains("application/problem+json"), "{text}");
+        assert!(text.contains("invalid_token"), "{text}");
+    }
+    s.stop().await;
+
+    let s = Server::start(&["--max-body-bytes", "4000000"]).await;
+    let over = vec![7u8; 6_000_000];
+    for _ in 0..3 {
+        let text = send_all_then_read(&s, "/depth", "", &over)
+            .await
+            .unwrap_or_else(|e| panic!("413 lost: {e}"));
+        assert!(
+            text.starts_with("HTTP/1.1 413"),
+            "{}",
+            &text[..text.len().min(300)]
+        );
+        assert!(text.contains("payload-too-large"), "{text}");
+        let text = send_all_then_read(&s, "/no-such-route", "", &body[..3_000_000])
+            .await
+            .unwrap_or_else(|e| panic!("404 lost: {e}"));
+        assert!(
+            text.starts_with("HTTP/1.1 404"),
+            "{}",
+            &text[..text.len().min(300)]
+        );
+    }
+    // A drained 413 leaves its connection open: the same socket then carries a request that
+    // is served. A body past twice the limit is not drained to its end, so its 413 closes.
+    {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut sock = tokio::net::TcpStream::connect(s.addr).await.unwrap();
+        let head = format!(
+            "POST /depth HTTP/1.1\r\nhost: x\r\ncontent-type: image/png\r\ncontent-length: {}\r\n\r\n",
+            over.len()
+        );
+        sock.write_all(head.as_bytes()).await.unwrap();
+        sock.write_all(&over).await.unwrap();
+        let first = read_one_response(&mut sock).await;
+        assert!(first.starts_with("HTTP/1.1 413"), "{first}");
+        assert!(
+            !first.to_ascii_lowercase().contains("connection: close"),
+            "{first}"
+        );
+        let frame = png(&scene(40, 30));
+        let head = format!(
+            "POST /enhance?format=jpeg HTTP/1.1\r\nhost: x\r\ncontent-type: image/png\r\ncontent-length: {}\r\nconnection: close\r\n\r\n",
+            frame.len()
+        );
+        sock.write_all(head.as_bytes()).await.unwrap();
+        sock.write_all(&frame).await.unwrap();
+        let mut raw = Vec::new();
+        sock.read_to_end(&mut raw).await.unwrap();
+        let second = String::from_utf8_lossy(&raw[..raw.len().min(200)]).into_owned();
+        assert!(second.starts_with("HTTP/1.1 200"), "{second}");
+    }
+    let huge = vec![7u8; 9_000_000];
+    let res = s
+        .client
+        .post(s.url("/depth"))
+        .header("content-type", "image/png")
+        .body(huge)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(
+        res.headers().get("connection").map(|v| v.to_str().unwrap()),
+        Some("close")
+    );
+    problem(res, 413).await;
+    // The connection slots are free again: a normal request is served.
+    let res = s
+        .client
+        .post(s.url("/enhance?format=jpeg"))
+        .header("content-type", "image/png")
+        .body(png(&scene(40, 30)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(res.status(), 200);
+    s.stop().await;
+}
