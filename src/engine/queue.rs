@@ -1,14 +1,14 @@
 //! The one bounded-queue discipline both pools share (SPEC §5).
 //!
-//! A [`Queue`] is a bounded multi-consumer channel of [`Job`]s plus the rules around it:
+//! A `Queue` is a bounded multi-consumer channel of `Job`s plus the rules around it:
 //!
-//! - [`Queue::submit`] never waits: a full queue is [`EngineError::QueueFull`] at once, a closed
+//! - `Queue::submit` never waits: a full queue is [`EngineError::QueueFull`] at once, a closed
 //!   one [`EngineError::ShuttingDown`].
-//! - [`Queue::next_batch`] (called by the pool's worker threads) drops jobs whose requester has
+//! - `Queue::next_batch` (called by the pool's worker threads) drops jobs whose requester has
 //!   gone without running them, answers jobs past their deadline with
 //!   [`EngineError::DeadlineExceeded`] without running them, and hands the rest to the worker —
 //!   one job, or up to `max` gathered for at most `wait` when the pool batches.
-//! - [`Queue::close`] stops new submissions; workers drain what was queued and then see `None`.
+//! - `Queue::close` stops new submissions; workers drain what was queued and then see `None`.
 //!
 //! Every outcome is counted ([`QueueStats`]) and reported to the `metrics` facade.
 

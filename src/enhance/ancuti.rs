@@ -17,7 +17,7 @@
 //! weights and Laplacian pyramids of the inputs ([`levels`] levels, 5-tap binomial filter,
 //! reflect-101 borders), then the pyramid is collapsed and rounded half up to 8 bits. With
 //! two inputs this is computed as `I_2 + collapse(G{W̄_1}·L{I_1 − I_2})`, one pyramid per
-//! channel (see [`fuse`]).
+//! channel (see `fuse`).
 //!
 //! Why each free choice is what it is, and what was measured, is in `docs/enhancement.md`.
 //! Work is on planar `f32` buffers; all loops run over contiguous rows so LLVM vectorises them.

@@ -1,6 +1,6 @@
 //! The OpenAPI 3.1 document (utoipa) and the Swagger UI at `/docs` (vendored assets, no CDN).
 //!
-//! Operations come from the `#[utoipa::path]` attributes on the handlers; [`CommonResponses`]
+//! Operations come from the `#[utoipa::path]` attributes on the handlers; `CommonResponses`
 //! adds what every operation shares — the problem+json error responses each can return, the
 //! `x-request-id` response header, and bearer security — so they are written once.
 //! The committed `openapi/openapi.json` is [`document_json`]'s output; regenerate it with
