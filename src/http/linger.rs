@@ -15,7 +15,8 @@
 //! the connection is let go. A remainder that is known to fit (its `Content-Length`) leaves the
 //! connection open for the next request; any other gets `Connection: close`, so that a client
 //! that pools connections never sends its next request into one the server is closing. This
-//! is what nginx's `lingering_close` does by default.
+//! is what nginx's `lingering_close` does by default. A request with `Expect: 100-continue`
+//! whose body nothing asked for yet is left alone: its client sends no body after a final answer.
 
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -43,6 +44,10 @@ pub async fn linger(State(state): State<AppState>, req: Request, next: Next) -> 
     if body.is_end_stream() {
         return next.run(Request::from_parts(parts, body)).await;
     }
+    let expects_continue = parts
+        .headers
+        .get(header::EXPECT)
+        .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));
     let slot = Arc::new(Mutex::new(Slot {
         body: Some(body),
         read: 0,
@@ -56,6 +61,12 @@ pub async fn linger(State(state): State<AppState>, req: Request, next: Next) -> 
     let Some(rest) = rest.filter(|b| !b.is_end_stream()) else {
         return res;
     };
+    if expects_continue && read == 0 {
+        // The client waits for "100 Continue" before it sends the body; reading it now would
+        // ask for it, so the body it was refused for would be uploaded only to be dropped.
+        // Answered at once, it sends nothing (curl does this for bodies over 1 MiB).
+        return res;
+    }
     let allowance = discard_allowance(state.config().max_body_bytes, read);
     let fits = rest
         .size_hint()

@@ -257,6 +257,22 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         assert!(text.contains("application/problem+json"), "{text}");
         assert!(text.contains("invalid_token"), "{text}");
     }
+    // `Expect: 100-continue` (curl's habit past 1 MiB): the refusal comes at once, without a
+    // "100 Continue" that would make the client upload the body only to have it dropped.
+    {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut sock = tokio::net::TcpStream::connect(s.addr).await.unwrap();
+        let head = "POST /enhance HTTP/1.1\r\nhost: x\r\nauthorization: Bearer wrong\r\ncontent-type: image/png\r\ncontent-length: 12000000\r\nexpect: 100-continue\r\n\r\n";
+        sock.write_all(head.as_bytes()).await.unwrap();
+        let mut buf = vec![0u8; 4096];
+        let n = tokio::time::timeout(std::time::Duration::from_secs(5), sock.read(&mut buf))
+            .await
+            .expect("an answer without the body")
+            .unwrap();
+        let text = String::from_utf8_lossy(&buf[..n]).into_owned();
+        assert!(text.starts_with("HTTP/1.1 401"), "{text}");
+        assert!(!text.contains("100 Continue"), "{text}");
+    }
     s.stop().await;
 
     let s = Server::start(&["--max-body-bytes", "4000000"]).await;
