@@ -234,6 +234,12 @@ async fn read_one_response(sock: &mut tokio::net::TcpStream) -> String {
     head + &String::from_utf8_lossy(&body)
 }
 
+/// The response's status line is `status` (the head of the response otherwise).
+fn assert_status(text: &str, status: u16) {
+    let want = format!("HTTP/1.1 {status}");
+    assert!(text.starts_with(&want), "{}", &text[..text.len().min(300)]);
+}
+
 /// A refusal sent before the body is read (a wrong API key, a body over the limit by its
 /// `Content-Length`, an unknown path) still reaches a client that writes its whole body
 /// first: the server reads and drops the rest instead of closing on it, which would reset
@@ -249,11 +255,7 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         let text = send_all_then_read(&s, "/enhance", "authorization: Bearer wrong\r\n", &body)
             .await
             .unwrap_or_else(|e| panic!("401 lost: {e}"));
-        assert!(
-            text.starts_with("HTTP/1.1 401"),
-            "{}",
-            &text[..text.len().min(300)]
-        );
+        assert_status(&text, 401);
         assert!(text.contains("application/problem+json"), "{text}");
         assert!(text.contains("invalid_token"), "{text}");
     }
@@ -281,20 +283,12 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         let text = send_all_then_read(&s, "/depth", "", &over)
             .await
             .unwrap_or_else(|e| panic!("413 lost: {e}"));
-        assert!(
-            text.starts_with("HTTP/1.1 413"),
-            "{}",
-            &text[..text.len().min(300)]
-        );
+        assert_status(&text, 413);
         assert!(text.contains("payload-too-large"), "{text}");
         let text = send_all_then_read(&s, "/no-such-route", "", &body[..3_000_000])
             .await
             .unwrap_or_else(|e| panic!("404 lost: {e}"));
-        assert!(
-            text.starts_with("HTTP/1.1 404"),
-            "{}",
-            &text[..text.len().min(300)]
-        );
+        assert_status(&text, 404);
     }
     // A drained 413 leaves its connection open: the same socket then carries a request that
     // is served. A body past twice the limit is not drained to its end, so its 413 closes.
