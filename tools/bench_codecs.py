@@ -4,7 +4,7 @@ encoding against the depth work itself, on real frames at 640x480, 968x608 and 3
 
 Both sides run in the same process tree, interleaved per file, so they see the same machine:
   * decoding: each real frame is transcoded (in a temporary folder, never the repository) to
-    PNG, JPEG q90, LZW TIFF with the horizontal predictor, and lossy WebP q90; Pillow's
+    PNG, JPEG q90, LZW TIFF with the horizontal predictor, lossy WebP q90 and lossless WebP; Pillow's
     ``Image.open(...).convert("RGB")`` is timed against aquadepth's decoder
     (``aquadepth bench depth --enhance none --refine none --format npy``, ``decode_ms``);
   * encoding: ``aquadepth bench depth FRAME --format F`` with the ``/depth`` defaults
@@ -49,6 +49,7 @@ def transcode(src: Path, out: Path) -> dict:
         ("jpeg", dict(format="JPEG", quality=90)),
         ("tiff", dict(format="TIFF", compression="tiff_lzw", tiffinfo={317: 2})),
         ("webp", dict(format="WEBP", quality=90)),
+        ("webp-lossless", dict(format="WEBP", lossless=True)),
     ]:
         path = out / f"{src.stem}.{name}"
         img.save(path, **kw)
