@@ -241,7 +241,7 @@ fn assert_status(text: &str, status: u16) {
 }
 
 /// A refusal sent before the body is read (a wrong API key, a body over the limit by its
-/// `Content-Length`, an unknown path) still reaches a client that writes its whole body
+/// `Content-Length`, an unknown path, a misspelt query parameter) still reaches a client that writes its whole body
 /// first: the server reads and drops the rest instead of closing on it, which would reset
 /// the connection and lose the answer.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -289,6 +289,12 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
             .await
             .unwrap_or_else(|e| panic!("404 lost: {e}"));
         assert_status(&text, 404);
+        // a misspelt query parameter is refused before the upload is read
+        let text = send_all_then_read(&s, "/depth?fromat=npy", "", &body[..3_000_000])
+            .await
+            .unwrap_or_else(|e| panic!("400 lost: {e}"));
+        assert_status(&text, 400);
+        assert!(text.contains("fromat"), "{text}");
     }
     // A drained 413 leaves its connection open: the same socket then carries a request that
     // is served. A body past twice the limit is not drained to its end, so its 413 closes.
