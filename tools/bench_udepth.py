@@ -28,10 +28,12 @@ from udepth.inputs import batch_nchw, load_image, synthetic_scene
 
 
 def resolve(path: str) -> tuple[str, dict]:
-    if os.path.isdir(path):
-        with open(os.path.join(path, "manifest.toml"), "rb") as f:
+    """A folder (its manifest.toml), a manifest file (e.g. manifest.fp32.toml) or a bare .onnx."""
+    manifest = os.path.join(path, "manifest.toml") if os.path.isdir(path) else path
+    if manifest.endswith(".toml"):
+        with open(manifest, "rb") as f:
             man = tomllib.load(f)
-        return os.path.join(path, man["file"]), man
+        return os.path.join(os.path.dirname(manifest), man["file"]), man
     return path, {
         "name": os.path.basename(path),
         "input": "image",
@@ -93,7 +95,9 @@ def profile(ort, path: str, man: dict, frame: np.ndarray, threads: int, level, r
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("models", nargs="+", help="exported folders (or .onnx files); the first is the baseline")
+    ap.add_argument(
+        "models", nargs="+", help="exported folders, manifest .toml files or bare .onnx files; the first is the baseline"
+    )
     ap.add_argument("--image", help="an image (resized to each model's input size); default: a synthetic scene")
     ap.add_argument("--threads", default="2", help="comma list of intra-op thread counts")
     ap.add_argument("--rounds", type=int, default=5)
