@@ -3,9 +3,10 @@
 //! Many clients write a whole request before they read anything back (Python's
 //! `http.client` and `requests`, most hand-written uploaders). When the server answers early —
 //! 401 for a wrong key, 413 for a `Content-Length` over the limit, 503 for the memory budget,
-//! 400 for a misspelt query parameter, 404 — and then closes the connection while such a client is still writing, the server's
-//! kernel answers the incoming bytes with a reset, and the reset destroys the answer before the
-//! client reads it: the user sees "broken pipe" instead of the reason.
+//! 400 for a misspelt query parameter, 404 — and then closes the connection while such a
+//! client is still writing, the server's kernel answers the incoming bytes with a reset, and
+//! the reset destroys the answer before the client reads it: the user sees "broken pipe"
+//! instead of the reason.
 //!
 //! [`linger`] wraps every request body so that it can tell, once the response is ready,
 //! whether the body was read to its end. If it was not, it reads the rest and throws it away
