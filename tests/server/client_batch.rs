@@ -130,17 +130,11 @@ fn files_in(dir: &Path) -> Vec<PathBuf> {
 async fn an_overloaded_keyed_server_loses_no_frame_and_the_retries_are_its_503s() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("keys"), "station-key\n").unwrap();
     std::fs::write(d.join("key"), "# the station's key\nstation-key\n").unwrap();
-    let keys = d.join("keys");
-    let s = Server::start(&[
-        "--workers",
-        "1",
-        "--queue-capacity",
-        "1",
-        "--api-keys-file",
-        keys.to_str().unwrap(),
-    ])
+    let s = Server::start_with_keys(
+        "station-key\n",
+        &["--workers", "1", "--queue-capacity", "1"],
+    )
     .await;
     let inputs = frames(d, 10, 320, 240);
     let out = d.join("out");
@@ -311,10 +305,8 @@ async fn a_killed_run_leaves_no_partial_file_and_the_rerun_completes() {
 async fn a_wrong_key_shows_the_401_and_stops_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("keys"), "right\n").unwrap();
     std::fs::write(d.join("wrong"), "wrong\n").unwrap();
-    let keys = d.join("keys");
-    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let s = Server::start_with_keys("right\n", &[]).await;
     frames(d, 12, 32, 24);
     let out = d.join("out");
     let run = client(&[

@@ -29,11 +29,8 @@ const ASSETS: [(&str, &str); 3] = [
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn the_console_and_its_assets_come_from_the_binary_and_reference_nothing_outside() {
-    let dir = tempfile::tempdir().unwrap();
-    let keys = dir.path().join("keys");
-    std::fs::write(&keys, "k3y\n").unwrap();
     // With keys configured the page still loads: it asks for the key itself.
-    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let s = Server::start_with_keys("k3y\n", &[]).await;
     let mut total = 0;
     for (path, content_type) in ASSETS {
         let res = s.client.get(s.url(path)).send().await.unwrap();

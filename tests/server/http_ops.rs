@@ -260,10 +260,7 @@ async fn unknown_route_and_wrong_method_are_problems() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn api_keys_guard_everything_but_probes() {
-    let dir = tempfile::tempdir().unwrap();
-    let keys = dir.path().join("keys");
-    std::fs::write(&keys, "# robots\nk-alpha\n\n k-beta \n").unwrap();
-    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let s = Server::start_with_keys("# robots\nk-alpha\n\n k-beta \n", &[]).await;
 
     // Missing key.
     let res = s.client.get(s.url("/models")).send().await.unwrap();

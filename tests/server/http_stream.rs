@@ -355,10 +355,7 @@ async fn bad_parameters_refuse_the_handshake_with_a_problem() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn keys_are_checked_at_the_handshake_by_header_and_by_query() {
-    let dir = tempfile::tempdir().unwrap();
-    let keys = dir.path().join("keys");
-    std::fs::write(&keys, "s3cret-key\n").unwrap();
-    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let s = Server::start_with_keys("s3cret-key\n", &[]).await;
 
     let (status, body) = refused(ws_url(&s, "")).await;
     assert_eq!(status, 401, "{body}");

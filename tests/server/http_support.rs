@@ -39,6 +39,17 @@ impl Server {
         Server::start_with(flags, |r| r).await
     }
 
+    /// Start with these flags and an API keys file holding `keys` (the file's text). The file
+    /// is read once at start, so it lives only until the server is up.
+    pub async fn start_with_keys(keys: &str, flags: &[&str]) -> Server {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("keys");
+        std::fs::write(&path, keys).unwrap();
+        let mut all = flags.to_vec();
+        all.extend(["--api-keys-file", path.to_str().unwrap()]);
+        Server::start(&all).await
+    }
+
     /// Start with extra routes (e.g. one that panics) added under the same middleware.
     pub async fn start_with(
         flags: &[&str],

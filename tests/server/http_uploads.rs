@@ -241,15 +241,12 @@ fn assert_status(text: &str, status: u16) {
 }
 
 /// A refusal sent before the body is read (a wrong API key, a body over the limit by its
-/// `Content-Length`, an unknown path, a misspelt query parameter) still reaches a client that writes its whole body
-/// first: the server reads and drops the rest instead of closing on it, which would reset
-/// the connection and lose the answer.
+/// `Content-Length`, an unknown path, a misspelt query parameter) still reaches a client that
+/// writes its whole body first: the server reads and drops the rest instead of closing on it,
+/// which would reset the connection and lose the answer.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn refusals_reach_clients_that_send_the_whole_body_first() {
-    let dir = tempfile::tempdir().unwrap();
-    let keys = dir.path().join("keys.txt");
-    std::fs::write(&keys, "good-key\n").unwrap();
-    let s = Server::start(&["--api-keys-file", keys.to_str().unwrap()]).await;
+    let s = Server::start_with_keys("good-key\n", &[]).await;
     let body = vec![7u8; 12 << 20];
     for _ in 0..3 {
         let text = send_all_then_read(&s, "/enhance", "authorization: Bearer wrong\r\n", &body)
@@ -272,7 +269,7 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
             .expect("an answer without the body")
             .unwrap();
         let text = String::from_utf8_lossy(&buf[..n]).into_owned();
-        assert!(text.starts_with("HTTP/1.1 401"), "{text}");
+        assert_status(&text, 401);
         assert!(!text.contains("100 Continue"), "{text}");
     }
     s.stop().await;
@@ -308,7 +305,7 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         sock.write_all(head.as_bytes()).await.unwrap();
         sock.write_all(&over).await.unwrap();
         let first = read_one_response(&mut sock).await;
-        assert!(first.starts_with("HTTP/1.1 413"), "{first}");
+        assert_status(&first, 413);
         assert!(
             !first.to_ascii_lowercase().contains("connection: close"),
             "{first}"
@@ -323,7 +320,7 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         let mut raw = Vec::new();
         sock.read_to_end(&mut raw).await.unwrap();
         let second = String::from_utf8_lossy(&raw[..raw.len().min(200)]).into_owned();
-        assert!(second.starts_with("HTTP/1.1 200"), "{second}");
+        assert_status(&second, 200);
     }
     let huge = vec![7u8; 9_000_000];
     let res = s
