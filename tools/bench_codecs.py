@@ -4,8 +4,8 @@ encoding against the depth work itself, on real frames at 640x480, 968x608 and 3
 
 Both sides run in the same process tree, interleaved per file, so they see the same machine:
   * decoding: each real frame is transcoded (in a temporary folder, never the repository) to
-    PNG, JPEG q90, LZW TIFF with the horizontal predictor, lossy WebP q90 and lossless WebP; Pillow's
-    ``Image.open(...).convert("RGB")`` is timed against aquadepth's decoder
+    PNG, JPEG q90, LZW TIFF with the horizontal predictor, lossy WebP q90 and lossless WebP;
+    Pillow's ``Image.open(...).convert("RGB")`` is timed against aquadepth's decoder
     (``aquadepth bench depth --enhance none --refine none --format npy``, ``decode_ms``);
   * encoding: ``aquadepth bench depth FRAME --format F`` with the ``/depth`` defaults
     (``enhance=fusion``, ``refine=guided``) for every format: ``encode_ms`` against
