@@ -29,8 +29,12 @@ Diagnostics (printed, and the deviations recorded in the manifest's comments):
   conv2/up0..up5, mViT conv) quantised alone, the rest fp32, sorted by the deviation it
   causes, with its share of the conv MACs: the candidates for --keep-fp32;
 - 'auto' in --keep-fp32 (default): when the calibration frames' max deviation is above
-  --auto-target × --max-dev, the scan runs and blocks are moved to fp32, most sensitive
-  first, until it is below (or the fp32 share of conv MACs would pass --auto-max-fp32);
+  --auto-target × --max-dev, the scan runs and blocks are moved to fp32 until it is below
+  (or the fp32 share of conv MACs would pass --auto-max-fp32), in the order of
+  --auto-order: by default the deviation a block causes alone per share of the conv MACs it
+  costs in fp32, so the cheap sensitive encoder blocks go before an expensive decoder block,
+  and once the target is met the blocks added on the way are tried back in int8 (on the
+  trained stand-in: 42 % of the MACs in fp32 instead of 61 % by deviation alone);
   with --auto-refine a second pass then tries each conv of those blocks back in int8,
   largest first, and keeps it there when the target still holds. The held-out gate then
   decides as always;
@@ -91,6 +95,12 @@ GROUPS = {
     "encoder": lambda n: n.startswith("/encoder/"),
     "decoder": lambda n: n.startswith("/decoder/"),
 }
+
+
+# --auto-order cost: a block's priority is max deviation / (fp32 share of conv MACs + this)
+AUTO_COST_FLOOR = 0.02
+# … and the blocks it added on the way, of at least this share, are then tried back in int8
+AUTO_PRUNE_MIN = 0.005
 
 
 def group_matcher(item: str):
@@ -178,7 +188,9 @@ def main() -> int:
         print("self-check: " + ("all passed" if not fails else f"{len(fails)} FAILED: {', '.join(fails)}"))
         return 1 if fails else 0
     ap.add_argument("--self-check", action="store_true", help="check --equalize-concats on a small graph and exit")
-    ap.add_argument("--src", required=True, help="fp32 folder from export_udepth.py")
+    ap.add_argument(
+        "--src", required=True, help="folder from export_udepth.py (its manifest.fp32.toml if present, else manifest.toml)"
+    )
     ap.add_argument("--out", required=True)
     ap.add_argument("--name", help="manifest name (default: <source name>-int8)")
     ap.add_argument(
@@ -200,9 +212,9 @@ def main() -> int:
         "--keep-fp32",
         default="head,transformer,stem,auto",
         help=f"comma list of node groups or node-name prefixes ('/decoder/up5/') left in fp32 "
-        f"({', '.join(GROUPS)}; 'none'); add 'auto' to then keep further blocks in fp32, most "
-        "sensitive first (per-block scan on calibration frames), until the deviation is within "
-        "--max-dev or --auto-max-fp32 is reached",
+        f"({', '.join(GROUPS)}; 'none'); add 'auto' to then keep further blocks in fp32 "
+        "(per-block scan on calibration frames; order: --auto-order) until the deviation is within "
+        "--auto-target × --max-dev or --auto-max-fp32 is reached",
     )
     ap.add_argument(
         "--auto-max-fp32",
@@ -210,6 +222,15 @@ def main() -> int:
         default=0.75,
         metavar="SHARE",
         help="with 'auto': stop before the conv MACs left in fp32 exceed this share (default 0.75)",
+    )
+    ap.add_argument(
+        "--auto-order",
+        choices=("cost", "deviation"),
+        default="cost",
+        help="with 'auto': the order blocks move to fp32 in. cost (default): by the deviation a block "
+        "causes alone per share of the conv MACs it costs in fp32, max / (share + 0.02), so cheap "
+        "sensitive blocks go first, and once the target is met those added on the way (of at least 0.5 %% of "
+        "the MACs) are tried back in int8, largest first; deviation: most sensitive first, whatever it costs",
     )
     ap.add_argument(
         "--auto-refine",
@@ -277,9 +298,19 @@ def main() -> int:
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    with open(os.path.join(args.src, "manifest.toml"), "rb") as f:
+    # an export whose INT8 passed serves model.int8.onnx from manifest.toml; its fp32 graph is
+    # what gets quantised (again), named by manifest.fp32.toml
+    src_manifest = os.path.join(args.src, "manifest.fp32.toml")
+    if not os.path.isfile(src_manifest):
+        src_manifest = os.path.join(args.src, "manifest.toml")
+    if not os.path.isfile(src_manifest):
+        ap.error(f"{args.src} has no manifest.fp32.toml or manifest.toml: give a folder written by export_udepth.py")
+    with open(src_manifest, "rb") as f:
         man = tomllib.load(f)
     src_model = os.path.join(args.src, man["file"])
+    src_ops = {n.op_type for n in onnx.load(src_model, load_external_data=False).graph.node}
+    if src_ops & {"QuantizeLinear", "QLinearConv"}:
+        ap.error(f"{src_model} (from {src_manifest}) is already quantised: give the fp32 export")
     inp, outp = man["input"], man["output"]
     w, h = man["input_size"]
     space = man["input_space"]
@@ -427,7 +458,16 @@ def main() -> int:
                     print(f"  {b:34s} max {mx:.4f}  mean abs {mean:.5f}  ({100 * share:.1f}% of conv MACs)")
 
         if auto:
-            for _mx, _mean, b in sorted(rows, reverse=True):
+
+            def priority(row) -> float:
+                mx, _mean, b = row
+                if args.auto_order == "deviation":
+                    return mx
+                # a block's fp32 cost is its share of the conv MACs; the floor keeps a block of
+                # almost no MACs from winning on a deviation near zero
+                return mx / (fp32_share([n for n in names if n.startswith(b)]) + AUTO_COST_FLOOR)
+
+            for _mx, _mean, b in sorted(rows, key=priority, reverse=True):
                 if cur <= target:
                     break
                 block_nodes = {n for n in names if n.startswith(b)}
@@ -443,6 +483,24 @@ def main() -> int:
                 cur = deviation(sel_refs, session(out_model), inp, outp, sel_x)[0]
                 print(f"auto: + {b} in fp32 -> selection max {cur:.4f}, fp32 share {fp32_share(kept):.2f}")
             added = [g for g in groups if g.startswith("/") and g not in initial_groups]
+            if args.auto_order == "cost" and cur <= target and len(added) > 1:
+                # the cheap blocks went first and may not all be needed once the expensive one
+                # that met the target is in fp32: give each back to int8 (largest first, those
+                # of at least AUTO_PRUNE_MIN of the MACs) while the target still holds
+                trial = os.path.join(tmp, "trial.onnx")
+                shares = {b: fp32_share([n for n in names if n.startswith(b)]) for b in added[:-1]}
+                for b in sorted((b for b in shares if shares[b] >= AUTO_PRUNE_MIN), key=lambda b: -shares[b]):
+                    excl = sorted(kept - {n for n in names if n.startswith(b)})
+                    quantize(quantized_input(excl), trial, excl)
+                    got = deviation(sel_refs, session(trial), inp, outp, sel_x)[0]
+                    back = got <= target
+                    if back:
+                        kept, cur = set(excl), got
+                        shutil.copyfile(trial, out_model)
+                        groups.remove(b)
+                    print(f"auto: {b} back in int8 -> selection max {got:.4f}: {'kept' if back else 'fp32 again'}")
+                exclude = sorted(kept)
+                added = [g for g in groups if g.startswith("/") and g not in initial_groups]
             if args.auto_refine and added and cur <= target:
                 # per conv: give each conv of the added blocks back to int8, largest first,
                 # keeping the change when the selection frames stay within the target
