@@ -439,6 +439,15 @@ def main() -> int:
             def fp32_share(excl) -> float:
                 return sum(macs.get(n, 0) for n in excl) / total_macs
 
+            # each block's nodes, by its node-name prefix
+            block_nodes = {b: {n for n in names if n.startswith(b)} for b in blocks(names)}
+            trial = os.path.join(tmp, "trial.onnx")
+
+            def selection_max(excl: list[str], path: str = trial) -> float:
+                """Quantise with ``excl`` left in fp32 into ``path``; the selection frames' max deviation."""
+                quantize(quantized_input(excl), path, excl)
+                return deviation(sel_refs, session(path), inp, outp, sel_x)[0]
+
             target = args.auto_target * args.max_dev
             if auto:
                 kept = set(exclude)
@@ -447,14 +456,14 @@ def main() -> int:
             rows = []
             if args.sensitivity or (auto and cur > target):
                 one = os.path.join(tmp, "one.onnx")
-                for b in blocks(names):
+                for b in block_nodes:
                     # (the scan quantises the plain graph: bias correction, if asked for, comes after)
-                    quantize(pre, one, [n for n in names if not n.startswith(b)])
+                    quantize(pre, one, [n for n in names if n not in block_nodes[b]])
                     mx, _med, mean = deviation(sel_refs, session(one), inp, outp, sel_x)
                     rows.append((mx, mean, b))
                 print(f"sensitivity (each block alone in int8, rest fp32; {k} calibration frames):")
                 for mx, mean, b in sorted(rows, reverse=True):
-                    share = fp32_share([n for n in names if n.startswith(b)])
+                    share = fp32_share(block_nodes[b])
                     print(f"  {b:34s} max {mx:.4f}  mean abs {mean:.5f}  ({100 * share:.1f}% of conv MACs)")
 
         if auto:
@@ -465,34 +474,30 @@ def main() -> int:
                     return mx
                 # a block's fp32 cost is its share of the conv MACs; the floor keeps a block of
                 # almost no MACs from winning on a deviation near zero
-                return mx / (fp32_share([n for n in names if n.startswith(b)]) + AUTO_COST_FLOOR)
+                return mx / (fp32_share(block_nodes[b]) + AUTO_COST_FLOOR)
 
             for _mx, _mean, b in sorted(rows, key=priority, reverse=True):
                 if cur <= target:
                     break
-                block_nodes = {n for n in names if n.startswith(b)}
-                if block_nodes <= kept:
+                if block_nodes[b] <= kept:
                     continue
-                if fp32_share(kept | block_nodes) > args.auto_max_fp32:
-                    print(f"auto: stop before {b}: fp32 share would be {fp32_share(kept | block_nodes):.2f}")
+                if fp32_share(kept | block_nodes[b]) > args.auto_max_fp32:
+                    print(f"auto: stop before {b}: fp32 share would be {fp32_share(kept | block_nodes[b]):.2f}")
                     break
-                kept |= block_nodes
+                kept |= block_nodes[b]
                 groups.append(b)
                 exclude = sorted(kept)
-                quantize(quantized_input(exclude), out_model, exclude)
-                cur = deviation(sel_refs, session(out_model), inp, outp, sel_x)[0]
+                cur = selection_max(exclude, out_model)
                 print(f"auto: + {b} in fp32 -> selection max {cur:.4f}, fp32 share {fp32_share(kept):.2f}")
             added = [g for g in groups if g.startswith("/") and g not in initial_groups]
             if args.auto_order == "cost" and cur <= target and len(added) > 1:
                 # the cheap blocks went first and may not all be needed once the expensive one
                 # that met the target is in fp32: give each back to int8 (largest first, those
                 # of at least AUTO_PRUNE_MIN of the MACs) while the target still holds
-                trial = os.path.join(tmp, "trial.onnx")
-                shares = {b: fp32_share([n for n in names if n.startswith(b)]) for b in added[:-1]}
+                shares = {b: fp32_share(block_nodes[b]) for b in added[:-1]}
                 for b in sorted((b for b in shares if shares[b] >= AUTO_PRUNE_MIN), key=lambda b: -shares[b]):
-                    excl = sorted(kept - {n for n in names if n.startswith(b)})
-                    quantize(quantized_input(excl), trial, excl)
-                    got = deviation(sel_refs, session(trial), inp, outp, sel_x)[0]
+                    excl = sorted(kept - block_nodes[b])
+                    got = selection_max(excl)
                     back = got <= target
                     if back:
                         kept, cur = set(excl), got
@@ -504,15 +509,13 @@ def main() -> int:
             if args.auto_refine and added and cur <= target:
                 # per conv: give each conv of the added blocks back to int8, largest first,
                 # keeping the change when the selection frames stay within the target
-                trial = os.path.join(tmp, "trial.onnx")
                 convs = sorted(
-                    (n for n in kept if macs.get(n) and any(n.startswith(b) for b in added)),
+                    (n for n in kept if macs.get(n) and any(n in block_nodes[b] for b in added)),
                     key=lambda n: -macs[n],
                 )
                 for n in convs:
                     excl = sorted(kept - {n})
-                    quantize(quantized_input(excl), trial, excl)
-                    got = deviation(sel_refs, session(trial), inp, outp, sel_x)[0]
+                    got = selection_max(excl)
                     if got <= target:
                         kept.discard(n)
                         shutil.copyfile(trial, out_model)
