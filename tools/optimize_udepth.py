@@ -511,7 +511,7 @@ def main() -> int:
                 # keeping the change when the selection frames stay within the target
                 convs = sorted(
                     (n for n in kept if macs.get(n) and any(n in block_nodes[b] for b in added)),
-                    key=lambda n: -macs[n],
+                    key=lambda n: (-macs[n], n),  # (by name among equals: set order varies per run)
                 )
                 for n in convs:
                     excl = sorted(kept - {n})
