@@ -63,6 +63,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from udepth.inputs import batch_nchw, image_files, load_image, synthetic_scene
 from udepth.manifest import write_manifest
 from udepth.ptq import (
+    blocked_layout_hints,
     blocks,
     channel_means,
     conv_macs,
@@ -182,12 +183,12 @@ def bench(src: str, dst: str, inp: str, out: str, x: np.ndarray, rounds: int) ->
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     if "--self-check" in sys.argv[1:]:
-        from udepth.ptq import equalize_self_check
+        from udepth.ptq import equalize_self_check, layout_self_check
 
-        fails = equalize_self_check()
+        fails = equalize_self_check() + layout_self_check()
         print("self-check: " + ("all passed" if not fails else f"{len(fails)} FAILED: {', '.join(fails)}"))
         return 1 if fails else 0
-    ap.add_argument("--self-check", action="store_true", help="check --equalize-concats on a small graph and exit")
+    ap.add_argument("--self-check", action="store_true", help="self-test --equalize-concats and the layout hint, exit")
     ap.add_argument(
         "--src", required=True, help="folder from export_udepth.py (its manifest.fp32.toml if present, else manifest.toml)"
     )
@@ -529,6 +530,12 @@ def main() -> int:
             settings = settings_text()
             print(f"auto: chose {settings}; fp32 share of conv MACs {fp32_share(kept):.2f}")
 
+    final = onnx.load(out_model)
+    hinted = blocked_layout_hints(final)
+    if hinted:
+        onnx.save(final, out_model)
+        print(f"layout: identity depthwise conv before {', '.join(hinted)} (fp32 after int8: NCHWc upsample)")
+    del final
     q8 = session(out_model)
     max_dev, med_dev, mean_dev = deviation(refs, q8, inp, outp, held_x)
     print(

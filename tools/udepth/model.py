@@ -116,6 +116,22 @@ class Encoder(nn.Module):
 # ---------------------------------------------------------------- decoder
 
 
+def upsample_to(x: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """The authors' ``F.interpolate(x, size=[h, w], mode="bilinear", align_corners=True)``,
+    with the same values, written so that the ONNX export of a fixed input size has no
+    shape arithmetic where it can do without: at the same size the resize is the identity
+    (``up1`` of a 640×480 network) and is dropped; an exact 2× (``up2``–``up5``) is exported
+    with constant scales, which lets ONNX Runtime run it in its blocked NCHWc layout next to
+    the convolutions instead of reordering a 240×320×112 tensor (fp32 graph 1.06×, docs/models.md §7.1).
+    With ``align_corners`` the sampling grid depends only on the input and output sizes, so
+    ``scale_factor=2`` and ``size=[2h, 2w]`` give the same numbers."""
+    if (h, w) == (x.shape[2], x.shape[3]):
+        return x
+    if (h, w) == (2 * x.shape[2], 2 * x.shape[3]):
+        return F.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=True)
+    return F.interpolate(x, size=[h, w], mode="bilinear", align_corners=True)
+
+
 class UpSample(nn.Module):
     def __init__(self, cin: int, cout: int):
         super().__init__()
@@ -125,7 +141,7 @@ class UpSample(nn.Module):
         self.leakyreluB = nn.LeakyReLU(0.2)
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        up = F.interpolate(x, size=[skip.shape[2], skip.shape[3]], mode="bilinear", align_corners=True)
+        up = upsample_to(x, skip.shape[2], skip.shape[3])
         y = self.leakyreluA(self.convA(torch.cat([up, skip], dim=1)))
         return self.leakyreluB(self.convB(y))
 

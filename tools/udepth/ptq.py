@@ -172,7 +172,7 @@ def split_decoder_concats(model) -> int:
         if cat is None or cat.op_type != "Concat" or len(cat.input) != 2 or len(consumers.get(cat.output[0], [])) != 1:
             continue
         up, skip = cat.input
-        if skip not in chans:  # (the Resize output's shape is not inferred; the skip's is)
+        if skip not in chans:  # (a Resize output's shape may not be inferred; the skip's is)
             continue
         w = numpy_helper.to_array(inits[conv.input[1]])
         c_up = w.shape[1] - chans[skip]
@@ -234,7 +234,9 @@ def decoder_concats(model) -> list[tuple]:
         if cat.op_type != "Concat" or len(cat.input) != 2 or not cat.name.startswith("/decoder/up"):
             continue
         up, skip = cat.input
-        if producer.get(up) is None or producer[up].op_type != "Resize":
+        # the upsampled path ends in a bilinear Resize, or in the previous block's LeakyReLU
+        # where the export dropped a same-size (identity) resize (``up1`` at 640×480)
+        if producer.get(up) is None or producer[up].op_type not in ("Resize", "LeakyRelu"):
             continue
         convs = [c for c in consumers.get(cat.output[0], []) if c.op_type != "Shape"]
         if len(convs) == 1 and convs[0].op_type == "Conv":
@@ -258,7 +260,7 @@ def equalize_decoder_concats(
     - a skip is written by a linear conv (MobileNetV2's projections), or by a residual Add of
       such convs: their rows and biases take 1/s, every other conv reading those tensors takes
       s on its weights (a residual branch that does both keeps its weights, its bias shrinks);
-    - the upsampled path is the previous block's conv → LeakyReLU → bilinear Resize, all
+    - the upsampled path is the previous block's conv → LeakyReLU (→ bilinear Resize), all
       positively homogeneous: that conv's rows and bias take 1/s;
     - ``convA``'s columns of that half take s.
 
@@ -438,4 +440,118 @@ def equalize_self_check() -> list[str]:
             and abs(got[narrow] - width[narrow]) < 1e-5 * width[narrow],
             f"{got[wide]:.4f} × {want:.4f} vs {width[wide]:.4f}; {got[narrow]:.4f} vs {width[narrow]:.4f}",
         )
+    return fails
+
+
+def blocked_layout_hints(model) -> list[str]:
+    """Put an identity depthwise 1×1 conv between each DequantizeLinear and a Resize that feeds
+    fp32 work (``up5``'s upsample when ``up4`` is int8 and ``up5`` fp32). Returns the Resizes'
+    names.
+
+    Why: ONNX Runtime's NCHWc layout pass converts a Resize (constant scales), and the Concat
+    after it, only when its input already comes from an NCHWc node, which a conv is and a
+    DequantizeLinear is not. Without the conv the 240×320 upsample runs in plain NCHW and its
+    112-channel concat is then reordered for ``convA``: ≈ 11 ms, against ≈ 4 ms with it
+    (served stand-in, ≈ 4 % of the frame). The conv multiplies by 1 and adds 0, so the values
+    are unchanged.
+    """
+    import onnx
+    from onnx import helper, numpy_helper
+
+    inferred = onnx.shape_inference.infer_shapes(model)
+    chans = {}
+    for vi in inferred.graph.value_info:
+        dims = vi.type.tensor_type.shape.dim
+        if len(dims) == 4 and dims[1].dim_value:
+            chans[vi.name] = dims[1].dim_value
+    inits = {i.name for i in model.graph.initializer}
+    producer, consumers = _links(model)
+    done = []
+    for rs in list(model.graph.node):
+        if rs.op_type != "Resize" or len(rs.input) < 3 or rs.input[2] not in inits:
+            continue
+        dq = producer.get(rs.input[0])
+        if dq is None or dq.op_type != "DequantizeLinear" or rs.input[0] not in chans:
+            continue
+        if any(c.op_type == "QuantizeLinear" for c in consumers.get(rs.output[0], [])):
+            continue  # an int8 resize: its output is requantised, there is no fp32 layout to join
+        c = chans[rs.input[0]]
+        base = f"{rs.name}/blocked_layout"
+        model.graph.initializer.extend(
+            [
+                numpy_helper.from_array(np.ones((c, 1, 1, 1), np.float32), f"{base}/ones"),
+                numpy_helper.from_array(np.zeros(c, np.float32), f"{base}/zeros"),
+            ]
+        )
+        conv = helper.make_node(
+            "Conv",
+            [rs.input[0], f"{base}/ones", f"{base}/zeros"],
+            [f"{base}/out"],
+            name=base,
+            group=c,
+            kernel_shape=[1, 1],
+        )
+        rs.input[0] = conv.output[0]
+        model.graph.node.insert(list(model.graph.node).index(rs), conv)
+        done.append(rs.name)
+    return done
+
+
+def layout_self_check() -> list[str]:
+    """DQ → Resize → Concat with an fp32 conv's output → conv: ``blocked_layout_hints`` inserts
+    one conv and the outputs stay the same. Returns the names of the failed checks."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    fails = []
+    rng = np.random.default_rng(7)
+    inits = {
+        "s": np.array(0.05, np.float32),
+        "zp": np.array(30, np.uint8),
+        "scales": np.array([1, 1, 2, 2], np.float32),
+        "wk": rng.normal(0, 1, (16, 3, 3, 3)).astype(np.float32),
+        "bk": rng.normal(0, 1, 16).astype(np.float32),
+        "wa": rng.normal(0, 1, (16, 32, 3, 3)).astype(np.float32),
+        "ba": rng.normal(0, 1, 16).astype(np.float32),
+    }
+    nodes = [
+        helper.make_node("DequantizeLinear", ["x", "s", "zp"], ["xf"], name="dq"),
+        helper.make_node(
+            "Resize",
+            ["xf", "", "scales"],
+            ["up"],
+            name="/decoder/up5/Resize",
+            mode="linear",
+            coordinate_transformation_mode="align_corners",
+        ),
+        helper.make_node("Conv", ["img", "wk", "bk"], ["skip"], name="skip", pads=[1] * 4),
+        helper.make_node("Concat", ["up", "skip"], ["cat"], name="cat", axis=1),
+        helper.make_node("Conv", ["cat", "wa", "ba"], ["y"], name="convA", pads=[1] * 4),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "g",
+        [
+            helper.make_tensor_value_info("x", TensorProto.UINT8, [1, 16, 12, 16]),
+            helper.make_tensor_value_info("img", TensorProto.FLOAT, [1, 3, 24, 32]),
+        ],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, None)],
+        [numpy_helper.from_array(v, k) for k, v in inits.items()],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    feed = {
+        "x": rng.integers(0, 256, (1, 16, 12, 16)).astype(np.uint8),
+        "img": rng.normal(0, 1, (1, 3, 24, 32)).astype(np.float32),
+    }
+    before = _session(model.SerializeToString(), 1).run(None, feed)[0]
+    done = blocked_layout_hints(model)
+    after = _session(model.SerializeToString(), 1).run(None, feed)[0]
+    dev = float(np.abs(after - before).max() / np.abs(before).max())
+    for name, ok, detail in (
+        ("layout hint: one conv before the Resize", done == ["/decoder/up5/Resize"], f"{done}"),
+        ("layout hint: outputs unchanged (relative)", dev < 1e-6, f"{dev:.2e}"),
+    ):
+        print(f"  {'ok ' if ok else 'FAIL'} {name}: {detail}")
+        if not ok:
+            fails.append(name)
     return fails
