@@ -387,14 +387,7 @@ async fn a_corrupt_input_fails_alone_with_the_servers_detail() {
     let good = png(&scene(40, 30));
     let corrupt = good[..good.len() / 2].to_vec();
     std::fs::write(d.join("frames/broken.png"), &corrupt).unwrap();
-    let direct = s
-        .client
-        .post(s.url("/enhance"))
-        .header("content-type", "image/png")
-        .body(corrupt)
-        .send()
-        .await
-        .unwrap();
+    let direct = s.post_png("/enhance", corrupt).await;
     let status = direct.status().as_u16();
     let detail = direct.json::<serde_json::Value>().await.unwrap()["detail"]
         .as_str()

@@ -37,14 +37,7 @@ async fn enhance_png_jpeg_and_multipart() {
     let img = scene(64, 48);
 
     // Raw PNG in, PNG out (default).
-    let res = s
-        .client
-        .post(s.url("/enhance"))
-        .header("content-type", "image/png")
-        .body(png(&img))
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/enhance", png(&img)).await;
     assert_eq!(res.status(), 200);
     assert_eq!(header(&res, "content-type"), "image/png");
     assert_eq!(header(&res, "x-enhance-method"), "fusion");
@@ -413,14 +406,7 @@ async fn evaluate_errors_then_success() {
     .await;
     assert_eq!(body["code"], "not-found");
     // Not multipart → 415; ground truth that is not a depth file → 415.
-    let res = s
-        .client
-        .post(s.url("/evaluate"))
-        .header("content-type", "image/png")
-        .body(png(&scene(w, h)))
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/evaluate", png(&scene(w, h))).await;
     problem(res, 415).await;
     let form = Form::new()
         .part("ground_truth", Part::bytes(b"not a depth file".to_vec()))

@@ -5,16 +5,6 @@ use crate::http_support;
 
 use http_support::{Server, png, problem, scene, slow_frame};
 
-async fn enhance(s: &Server, body: Vec<u8>) -> reqwest::Response {
-    s.client
-        .post(s.url("/enhance"))
-        .header("content-type", "image/png")
-        .body(body)
-        .send()
-        .await
-        .unwrap()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
     let s = std::sync::Arc::new(Server::start(&["--workers", "1", "--queue-capacity", "1"]).await);
@@ -22,7 +12,7 @@ async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
     let burst: Vec<_> = (0..12)
         .map(|_| {
             let (s, body) = (s.clone(), body.clone());
-            tokio::spawn(async move { enhance(&s, body).await })
+            tokio::spawn(async move { s.post_png("/enhance", body).await })
         })
         .collect();
     let (mut ok, mut full) = (0, 0);
@@ -56,7 +46,7 @@ async fn a_burst_on_a_queue_of_one_gets_503_with_retry_after() {
         "a burst of 12 on 1 worker + 1 slot rejects some ({ok} ok)"
     );
     // Afterwards the server serves normally.
-    let res = enhance(&s, png(&scene(32, 32))).await;
+    let res = s.post_png("/enhance", png(&scene(32, 32))).await;
     assert_eq!(res.status(), 200);
     let metrics = s.get_text("/metrics").await;
     assert!(
@@ -82,7 +72,7 @@ async fn waiting_past_the_queue_timeout_is_504() {
     let burst: Vec<_> = (0..6)
         .map(|_| {
             let (s, body) = (s.clone(), body.clone());
-            tokio::spawn(async move { enhance(&s, body).await })
+            tokio::spawn(async move { s.post_png("/enhance", body).await })
         })
         .collect();
     let (mut ok, mut late) = (0, 0);
@@ -102,7 +92,7 @@ async fn waiting_past_the_queue_timeout_is_504() {
         late >= 1,
         "jobs queued behind ~100 ms of work wait past 40 ms ({ok} ok)"
     );
-    let res = enhance(&s, png(&scene(32, 32))).await;
+    let res = s.post_png("/enhance", png(&scene(32, 32))).await;
     assert_eq!(
         res.status(),
         200,
@@ -118,7 +108,7 @@ async fn a_client_that_disconnects_has_its_queued_job_dropped() {
     // A occupies the only worker.
     let a = {
         let s = s.clone();
-        tokio::spawn(async move { enhance(&s, slow_frame()).await })
+        tokio::spawn(async move { s.post_png("/enhance", slow_frame()).await })
     };
     let t = std::time::Instant::now();
     while cpu().started == before.started {
@@ -151,5 +141,8 @@ async fn a_client_that_disconnects_has_its_queued_job_dropped() {
     }
     let after = cpu();
     assert_eq!(after.started - before.started, 1, "only A ran: {after:?}");
-    assert_eq!(enhance(&s, png(&scene(16, 16))).await.status(), 200);
+    assert_eq!(
+        s.post_png("/enhance", png(&scene(16, 16))).await.status(),
+        200
+    );
 }

@@ -63,14 +63,7 @@ async fn readiness_reports_starting_and_draining_and_work_is_refused_while_drain
     );
 
     // New work is refused at once with Retry-After; liveness stays up.
-    let res = s
-        .client
-        .post(s.url("/enhance"))
-        .header("content-type", "image/png")
-        .body(png(&scene(16, 16)))
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/enhance", png(&scene(16, 16))).await;
     assert_eq!(res.headers()["retry-after"], "1");
     let body = problem(res, 503).await;
     assert_eq!(body["code"], "overloaded");
@@ -295,14 +288,7 @@ async fn api_keys_guard_everything_but_probes() {
         .await
         .unwrap();
     problem(res, 401).await;
-    let res = s
-        .client
-        .post(s.url("/depth"))
-        .header("content-type", "image/png")
-        .body(png(&scene(8, 8)))
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/depth", png(&scene(8, 8))).await;
     problem(res, 401).await;
     // Probes stay open.
     assert_eq!(
@@ -461,14 +447,7 @@ async fn a_configured_model_that_fails_makes_readyz_503_but_the_rest_serves() {
     );
 
     // The native prior still serves.
-    let res = s
-        .client
-        .post(s.url("/depth"))
-        .header("content-type", "image/png")
-        .body(png(&scene(16, 16)))
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/depth", png(&scene(16, 16))).await;
     assert_eq!(res.status(), 200);
     s.stop().await;
 }

@@ -162,14 +162,7 @@ async fn depth_answers_carry_the_depth_headers_and_timings() {
 
     // The binary is what POST /depth answers for the same image and query.
     let body = r.body.unwrap();
-    let http = s
-        .client
-        .post(s.url("/depth?refine=none"))
-        .header("content-type", "image/png")
-        .body(png(&scene(96, 64)))
-        .send()
-        .await
-        .unwrap();
+    let http = s.post_png("/depth?refine=none", png(&scene(96, 64))).await;
     assert_eq!(http.status(), 200);
     assert_eq!(http.bytes().await.unwrap(), body);
     let img = image::load_from_memory(&body).unwrap();
@@ -379,13 +372,8 @@ async fn keys_are_checked_at_the_handshake_by_header_and_by_query() {
 
     // The query token is for the WebSocket only: a POST must send the header.
     let res = s
-        .client
-        .post(s.url("/enhance?access_token=s3cret-key"))
-        .header("content-type", "image/png")
-        .body(png(&scene(32, 24)))
-        .send()
-        .await
-        .unwrap();
+        .post_png("/enhance?access_token=s3cret-key", png(&scene(32, 24)))
+        .await;
     http_support::problem(res, 401).await;
 }
 

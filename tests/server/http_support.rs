@@ -90,6 +90,17 @@ impl Server {
         format!("{}{}", self.base, path)
     }
 
+    /// `POST path` with `body` as `image/png`, no `authorization` header: the upload most tests make.
+    pub async fn post_png(&self, path: &str, body: impl Into<reqwest::Body>) -> reqwest::Response {
+        self.client
+            .post(self.url(path))
+            .header("content-type", "image/png")
+            .body(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
     /// The body of `GET path` (no credentials) as text, whatever the status.
     pub async fn get_text(&self, path: &str) -> String {
         self.client

@@ -164,14 +164,7 @@ async fn bodies_past_the_memory_budget_get_503_with_retry_after() {
     let counted: f64 = line.rsplit(' ').next().unwrap().parse().unwrap();
     assert_eq!(counted, 5.0, "{line}");
     // With the budget free again, the next body is served.
-    let res = s
-        .client
-        .post(s.url("/enhance?format=jpeg"))
-        .header("content-type", "image/png")
-        .body(frames[1].clone())
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/enhance?format=jpeg", frames[1].clone()).await;
     assert_eq!(res.status(), 200);
     s.stop().await;
 }
@@ -323,14 +316,7 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         assert_status(&second, 200);
     }
     let huge = vec![7u8; 9_000_000];
-    let res = s
-        .client
-        .post(s.url("/depth"))
-        .header("content-type", "image/png")
-        .body(huge)
-        .send()
-        .await
-        .unwrap();
+    let res = s.post_png("/depth", huge).await;
     assert_eq!(
         res.headers().get("connection").map(|v| v.to_str().unwrap()),
         Some("close")
@@ -338,13 +324,8 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
     problem(res, 413).await;
     // The connection slots are free again: a normal request is served.
     let res = s
-        .client
-        .post(s.url("/enhance?format=jpeg"))
-        .header("content-type", "image/png")
-        .body(png(&scene(40, 30)))
-        .send()
-        .await
-        .unwrap();
+        .post_png("/enhance?format=jpeg", png(&scene(40, 30)))
+        .await;
     assert_eq!(res.status(), 200);
     s.stop().await;
 }
