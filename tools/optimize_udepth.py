@@ -482,8 +482,9 @@ def main() -> int:
                     break
                 if block_nodes[b] <= kept:
                     continue
-                if fp32_share(kept | block_nodes[b]) > args.auto_max_fp32:
-                    print(f"auto: stop before {b}: fp32 share would be {fp32_share(kept | block_nodes[b]):.2f}")
+                share = fp32_share(kept | block_nodes[b])
+                if share > args.auto_max_fp32:
+                    print(f"auto: stop before {b}: fp32 share would be {share:.2f}")
                     break
                 kept |= block_nodes[b]
                 groups.append(b)

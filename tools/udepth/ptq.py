@@ -41,6 +41,26 @@ def _probe(model: str | bytes, tensors: list[str], threads: int):
     return _session(m.SerializeToString(), threads)
 
 
+def _nchw_shapes(model) -> dict[str, tuple[int, int, int]]:
+    """(channels, height, width) of each 4-D tensor whose channel count shape inference knows."""
+    import onnx
+
+    inferred = onnx.shape_inference.infer_shapes(model)
+    shapes = {}
+    for vi in list(inferred.graph.value_info) + list(inferred.graph.input):
+        dims = vi.type.tensor_type.shape.dim
+        if len(dims) == 4 and dims[1].dim_value:
+            shapes[vi.name] = (dims[1].dim_value, dims[2].dim_value, dims[3].dim_value)
+    return shapes
+
+
+def _check(fails: list[str], name: str, ok: bool, detail: str) -> None:
+    """Print one self-check line; a failed check's name goes into ``fails``."""
+    print(f"  {'ok ' if ok else 'FAIL'} {name}: {detail}")
+    if not ok:
+        fails.append(name)
+
+
 def _links(model) -> tuple[dict, dict[str, list]]:
     """(producer of each tensor, consumers of each tensor: one entry per input slot)."""
     producer, consumers = {}, {}
@@ -154,13 +174,7 @@ def split_decoder_concats(model) -> int:
     import onnx
     from onnx import helper, numpy_helper
 
-    inferred = onnx.shape_inference.infer_shapes(model)
-    chans, spatial = {}, {}
-    for vi in list(inferred.graph.value_info) + list(inferred.graph.input):
-        dims = vi.type.tensor_type.shape.dim
-        if len(dims) == 4 and dims[1].dim_value:
-            chans[vi.name] = dims[1].dim_value
-            spatial[vi.name] = (dims[2].dim_value, dims[3].dim_value)
+    shapes = _nchw_shapes(model)
     inits = {i.name: i for i in model.graph.initializer}
     producer, consumers = _links(model)
     done = 0
@@ -172,10 +186,10 @@ def split_decoder_concats(model) -> int:
         if cat is None or cat.op_type != "Concat" or len(cat.input) != 2 or len(consumers.get(cat.output[0], [])) != 1:
             continue
         up, skip = cat.input
-        if skip not in chans:  # (a Resize output's shape may not be inferred; the skip's is)
+        if skip not in shapes:  # (a Resize output's shape may not be inferred; the skip's is)
             continue
         w = numpy_helper.to_array(inits[conv.input[1]])
-        c_up = w.shape[1] - chans[skip]
+        c_up = w.shape[1] - shapes[skip][0]
         base = conv.name[: -len("/Conv")]
         w_up, w_skip = f"{base}/weight_up", f"{base}/weight_skip"
         zero = f"{base}/bias_zero"
@@ -193,7 +207,7 @@ def split_decoder_concats(model) -> int:
         b.attribute.extend(attrs)
         add = helper.make_node("Add", [a.output[0], b.output[0]], [conv.output[0]], name=f"{base}/Add")
         # record the new tensors' shapes (the upsampled input's is not inferred) for MAC counts
-        hs, ws = spatial[skip]
+        _c, hs, ws = shapes[skip]
         for t in (a.output[0], b.output[0]):
             model.graph.value_info.append(
                 helper.make_tensor_value_info(t, onnx.TensorProto.FLOAT, ["batch", int(w.shape[0]), hs, ws])
@@ -363,12 +377,7 @@ def equalize_self_check() -> list[str]:
     Returns the names of the failed checks (printed as they run)."""
     from onnx import TensorProto, helper, numpy_helper
 
-    fails = []
-
-    def check(name: str, ok: bool, detail: str) -> None:
-        print(f"  {'ok ' if ok else 'FAIL'} {name}: {detail}")
-        if not ok:
-            fails.append(name)
+    fails: list[str] = []
 
     for wide, gain_skip, gain_up in (("skip", 4.0, 0.3), ("up", 0.2, 6.0)):
         rng = np.random.default_rng(3)
@@ -420,7 +429,8 @@ def equalize_self_check() -> list[str]:
         want = (width[wide] / width[narrow]) ** 0.5
         done = equalize_decoder_concats(model, ranges, 0.5)
         after = model.SerializeToString()
-        check(
+        _check(
+            fails,
             f"wide {wide}: that half equalised, factor (range ratio) ** 0.5",
             len(done) == 1 and done[0][1] == wide and abs(done[0][2] - want) < 1e-6,
             f"{done} vs {want:.4f}",
@@ -431,10 +441,11 @@ def equalize_self_check() -> list[str]:
             for f in feeds
             for x, y in zip(a.run(None, f), b.run(None, f))
         )
-        check(f"wide {wide}: outputs unchanged (relative)", dev < 1e-5, f"{dev:.2e}")
+        _check(fails, f"wide {wide}: outputs unchanged (relative)", dev < 1e-5, f"{dev:.2e}")
         new = tensor_ranges(after, [wide, narrow], feeds, threads=1)
         got = {t: max(new[t][1], 0) - min(new[t][0], 0) for t in (wide, narrow)}
-        check(
+        _check(
+            fails,
             f"wide {wide}: its range divided by the factor, the other's kept",
             abs(got[wide] * want - width[wide]) < 1e-4 * width[wide]
             and abs(got[narrow] - width[narrow]) < 1e-5 * width[narrow],
@@ -455,15 +466,9 @@ def blocked_layout_hints(model) -> list[str]:
     (served stand-in, ≈ 4 % of the frame). The conv multiplies by 1 and adds 0, so the values
     are unchanged.
     """
-    import onnx
     from onnx import helper, numpy_helper
 
-    inferred = onnx.shape_inference.infer_shapes(model)
-    chans = {}
-    for vi in inferred.graph.value_info:
-        dims = vi.type.tensor_type.shape.dim
-        if len(dims) == 4 and dims[1].dim_value:
-            chans[vi.name] = dims[1].dim_value
+    shapes = _nchw_shapes(model)
     inits = {i.name for i in model.graph.initializer}
     producer, consumers = _links(model)
     done = []
@@ -471,11 +476,11 @@ def blocked_layout_hints(model) -> list[str]:
         if rs.op_type != "Resize" or len(rs.input) < 3 or rs.input[2] not in inits:
             continue
         dq = producer.get(rs.input[0])
-        if dq is None or dq.op_type != "DequantizeLinear" or rs.input[0] not in chans:
+        if dq is None or dq.op_type != "DequantizeLinear" or rs.input[0] not in shapes:
             continue
         if any(c.op_type == "QuantizeLinear" for c in consumers.get(rs.output[0], [])):
             continue  # an int8 resize: its output is requantised, there is no fp32 layout to join
-        c = chans[rs.input[0]]
+        c = shapes[rs.input[0]][0]
         base = f"{rs.name}/blocked_layout"
         model.graph.initializer.extend(
             [
@@ -547,11 +552,6 @@ def layout_self_check() -> list[str]:
     done = blocked_layout_hints(model)
     after = _session(model.SerializeToString(), 1).run(None, feed)[0]
     dev = float(np.abs(after - before).max() / np.abs(before).max())
-    for name, ok, detail in (
-        ("layout hint: one conv before the Resize", done == ["/decoder/up5/Resize"], f"{done}"),
-        ("layout hint: outputs unchanged (relative)", dev < 1e-6, f"{dev:.2e}"),
-    ):
-        print(f"  {'ok ' if ok else 'FAIL'} {name}: {detail}")
-        if not ok:
-            fails.append(name)
+    _check(fails, "layout hint: one conv before the Resize", done == ["/decoder/up5/Resize"], f"{done}")
+    _check(fails, "layout hint: outputs unchanged (relative)", dev < 1e-6, f"{dev:.2e}")
     return fails
