@@ -233,6 +233,21 @@ fn assert_status(text: &str, status: u16) {
     assert!(text.starts_with(&want), "{}", &text[..text.len().min(300)]);
 }
 
+/// [`send_all_then_read`], which must get an answer with this `status`; returns its text.
+async fn refused_after_the_whole_body(
+    s: &Server,
+    path: &str,
+    headers: &str,
+    body: &[u8],
+    status: u16,
+) -> String {
+    let text = send_all_then_read(s, path, headers, body)
+        .await
+        .unwrap_or_else(|e| panic!("{status} lost: {e}"));
+    assert_status(&text, status);
+    text
+}
+
 /// A refusal sent before the body is read (a wrong API key, a body over the limit by its
 /// `Content-Length`, an unknown path, a misspelt query parameter) still reaches a client that
 /// writes its whole body first: the server reads and drops the rest instead of closing on it,
@@ -242,10 +257,14 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
     let s = Server::start_with_keys("good-key\n", &[]).await;
     let body = vec![7u8; 12 << 20];
     for _ in 0..3 {
-        let text = send_all_then_read(&s, "/enhance", "authorization: Bearer wrong\r\n", &body)
-            .await
-            .unwrap_or_else(|e| panic!("401 lost: {e}"));
-        assert_status(&text, 401);
+        let text = refused_after_the_whole_body(
+            &s,
+            "/enhance",
+            "authorization: Bearer wrong\r\n",
+            &body,
+            401,
+        )
+        .await;
         assert!(text.contains("application/problem+json"), "{text}");
         assert!(text.contains("invalid_token"), "{text}");
     }
@@ -270,20 +289,13 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
     let s = Server::start(&["--max-body-bytes", "4000000"]).await;
     let over = vec![7u8; 6_000_000];
     for _ in 0..3 {
-        let text = send_all_then_read(&s, "/depth", "", &over)
-            .await
-            .unwrap_or_else(|e| panic!("413 lost: {e}"));
-        assert_status(&text, 413);
+        let text = refused_after_the_whole_body(&s, "/depth", "", &over, 413).await;
         assert!(text.contains("payload-too-large"), "{text}");
-        let text = send_all_then_read(&s, "/no-such-route", "", &body[..3_000_000])
-            .await
-            .unwrap_or_else(|e| panic!("404 lost: {e}"));
-        assert_status(&text, 404);
+        refused_after_the_whole_body(&s, "/no-such-route", "", &body[..3_000_000], 404).await;
         // a misspelt query parameter is refused before the upload is read
-        let text = send_all_then_read(&s, "/depth?fromat=npy", "", &body[..3_000_000])
-            .await
-            .unwrap_or_else(|e| panic!("400 lost: {e}"));
-        assert_status(&text, 400);
+        let text =
+            refused_after_the_whole_body(&s, "/depth?fromat=npy", "", &body[..3_000_000], 400)
+                .await;
         assert!(text.contains("fromat"), "{text}");
     }
     // A drained 413 leaves its connection open: the same socket then carries a request that
