@@ -21,5 +21,6 @@ pub mod http;
 pub mod memory;
 pub mod names;
 pub mod pipeline;
+pub mod restore;
 
 pub use error::ErrorKind;

@@ -147,6 +147,12 @@ impl DepthOptions {
     /// Check every parameter (400 on failure) before any work is queued.
     pub fn validate(&self) -> Result<()> {
         self.enhance.validate()?;
+        if self.enhance.method == Method::Seathru {
+            return Err(Error::bad_parameter(
+                "enhance=seathru needs a range and is not a pre-enhancement for depth; \
+                 use POST /enhance?method=seathru with a depth map, points or range_min/range_max",
+            ));
+        }
         if self.refine == Refine::Guided {
             self.guided.validate()?;
         }
@@ -496,6 +502,49 @@ impl Services {
         })
     }
 
+    /// `POST /enhance?method=seathru`: decode → range map → fit → apply → encode, one CPU-pool
+    /// job (SPEC §8, [`crate::restore`]).
+    pub async fn restore(
+        &self,
+        bytes: Bytes,
+        range: crate::restore::RangeInput,
+        format: ImageFormat,
+    ) -> Result<(Encoded, RestoreFit)> {
+        let limits = self.limits;
+        let ((out, fit, mut timings), queue) = self
+            .on_cpu(move || {
+                let mut timings = Timings::default();
+                let t = Instant::now();
+                let img = codec::decode_rgb8(&bytes, &limits)?;
+                timings.decode = t.elapsed();
+                let r = crate::restore::restore(&img, &range, &limits)?;
+                timings.preprocess = r.range_time;
+                timings.enhance = r.fit_time + r.apply_time;
+                let t = Instant::now();
+                let encoded = codec::encode_image(&r.image, format)?;
+                timings.encode = t.elapsed();
+                let fit = RestoreFit {
+                    source: r.range.source,
+                    json: r.fit_json().to_string(),
+                };
+                Ok(((encoded, r.image.width(), r.image.height()), fit, timings))
+            })
+            .await?;
+        timings.queue = queue;
+        let (bytes, width, height) = out;
+        Ok((
+            Encoded {
+                bytes,
+                format,
+                content_type: format.content_type(),
+                width,
+                height,
+                timings,
+            },
+            fit,
+        ))
+    }
+
     /// Decode image bytes and predict their depth.
     pub async fn predict(&self, bytes: Bytes, opts: &DepthOptions) -> Result<Prediction> {
         opts.validate()?;
@@ -724,7 +773,7 @@ fn enhance_image(img: RgbImage, params: &EnhanceParams) -> Result<RgbImage> {
 /// The whole native-prior path on the calling (CPU-pool) thread: enhance → prior at the
 /// input resolution → guided filter with the input's `I` channel. No resize is needed: the
 /// prior's native resolution is the input's.
-fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Prediction> {
+pub(crate) fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Prediction> {
     let mut timings = Timings::default();
     let t = Instant::now();
     let enhanced;
@@ -801,6 +850,13 @@ fn describe(
         enhance: opts.enhance.method,
         refine: opts.refine,
     })
+}
+
+/// What a `seathru` answer says about its fit: the range source and the `X-Restore-Fit` JSON.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RestoreFit {
+    pub source: &'static str,
+    pub json: String,
 }
 
 /// Metric depth (SPEC §7): points, their frame and the method.

@@ -554,6 +554,7 @@ async fn enhance(c: EnhanceCmd) -> Result<bool, Fail> {
         sigma: c.sigma,
         compensate_blue: c.compensate_blue,
         format: Some(c.format),
+        ..Default::default()
     };
     params_of(&q).map_err(|e| usage(problem_detail(e)))?;
     let format = image_format(q.format.as_deref(), &Default::default())
@@ -769,6 +770,7 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
                 sigma: d.sigma,
                 compensate_blue: c.compensate_blue,
                 format: c.format.clone(),
+                ..Default::default()
             };
             params_of(&q).map_err(|e| usage(problem_detail(e)))?;
             let f = image_format(

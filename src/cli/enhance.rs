@@ -1,8 +1,14 @@
 //! `aquadepth enhance IN -o OUT`: decode one image file, run the SPEC §1 pipeline, write the
 //! result in the format named by OUT's extension.
+//!
+//! `--method seathru` (SPEC §8) needs exactly one range source: `--depth FILE` (metres),
+//! `--points FILE [--points-frame WxH]`, or `--range-min A --range-max B`; without one it
+//! exits 2 naming them. `--fit-json FILE` writes what was fitted.
 
 use crate::codec::{DecodeLimits, ImageFormat, decode_rgb8, encode_image};
 use crate::enhance::{EnhanceParams, Method, enhance, enhance_with_pool};
+use crate::pipeline::PointsInput;
+use crate::restore::{RangeInput, range_pair};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
@@ -13,7 +19,8 @@ pub struct EnhanceArgs {
     /// Output file; its extension picks the format: .png, .jpg or .jpeg.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
+    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti;
+    /// or seathru (depth-aware restoration, needs a range source).
     #[arg(long, default_value = "fusion")]
     pub method: Method,
     /// Gaussian σ of the unsharp step, in [0, 64].
@@ -28,6 +35,72 @@ pub struct EnhanceArgs {
     /// Threads for one frame (1 = the calling thread only).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    #[command(flatten)]
+    pub range: RangeArgs,
+    /// With seathru: write the fit and range report (the `X-Restore-Fit` JSON) to this file.
+    #[arg(long)]
+    pub fit_json: Option<PathBuf>,
+}
+
+/// The range source of `--method seathru` (exactly one of them).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RangeArgs {
+    /// A metric depth map of the frame (EXR, float TIFF, .npy in metres; png16 with aquadepth
+    /// metadata or --depth-scale).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
+    /// Metres per count of an integer depth file without aquadepth metadata.
+    #[arg(long, requires = "depth")]
+    pub depth_scale: Option<f64>,
+    /// Range points (CSV row,column,depth or JSON), completed by SPEC §7's robust method.
+    #[arg(long)]
+    pub points: Option<PathBuf>,
+    /// Frame WIDTHxHEIGHT of the points' row/column (default: the image's pixels).
+    #[arg(long, requires = "points")]
+    pub points_frame: Option<crate::depth::points::Frame>,
+    /// Nearest range in metres for the model's relative map (with --range-max).
+    #[arg(long, requires = "range_max")]
+    pub range_min: Option<f32>,
+    /// Farthest range in metres for the model's relative map (with --range-min).
+    #[arg(long, requires = "range_min")]
+    pub range_max: Option<f32>,
+}
+
+impl RangeArgs {
+    /// True when any range flag is given.
+    pub fn any(&self) -> bool {
+        self.depth.is_some() || self.points.is_some() || self.range_min.is_some()
+    }
+
+    /// The one range source given (a [`super::UsageError`] when none or several).
+    pub fn input(&self) -> anyhow::Result<RangeInput> {
+        let depth = match &self.depth {
+            Some(p) => Some((
+                bytes::Bytes::from(
+                    std::fs::read(p).with_context(|| format!("reading depth {}", p.display()))?,
+                ),
+                self.depth_scale,
+            )),
+            None => None,
+        };
+        let points = match &self.points {
+            Some(p) => {
+                let bytes =
+                    std::fs::read(p).with_context(|| format!("reading points {}", p.display()))?;
+                let points = crate::depth::points::parse(&bytes)
+                    .with_context(|| format!("points file {}", p.display()))?;
+                Some(PointsInput {
+                    points,
+                    frame: self.points_frame,
+                    method: Default::default(),
+                })
+            }
+            None => None,
+        };
+        let pair = range_pair(self.range_min, self.range_max)
+            .map_err(|e| super::UsageError(e.detail))?;
+        RangeInput::choose(depth, points, pair).map_err(|e| super::UsageError(e.detail).into())
+    }
 }
 
 impl EnhanceArgs {
@@ -74,14 +147,35 @@ pub fn run(args: EnhanceArgs) -> anyhow::Result<()> {
     let params = args.params();
     params.validate()?;
     let pool = pool_for(args.threads)?;
+    if params.method != Method::Seathru && args.range.any() {
+        return Err(super::UsageError(
+            "--depth, --points and --range-min/--range-max apply only to --method seathru".into(),
+        )
+        .into());
+    }
+    let range = (params.method == Method::Seathru)
+        .then(|| args.range.input())
+        .transpose()?;
 
     let bytes =
         std::fs::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
     let img = decode_rgb8(&bytes, &DecodeLimits::default())
         .with_context(|| format!("decoding {}", args.input.display()))?;
-    let out = match &pool {
-        Some(p) => enhance_with_pool(&img, &params, p)?,
-        None => enhance(&img, &params)?,
+    let out = match (&range, &pool) {
+        (Some(range), _) => {
+            let limits = DecodeLimits::default();
+            let r = crate::restore::restore(&img, range, &limits).map_err(|e| match e.kind {
+                crate::ErrorKind::BadParameter => anyhow::Error::from(super::UsageError(e.detail)),
+                _ => anyhow::Error::from(e),
+            })?;
+            if let Some(path) = &args.fit_json {
+                std::fs::write(path, serde_json::to_vec_pretty(&r.fit_json())?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            r.image
+        }
+        (None, Some(p)) => enhance_with_pool(&img, &params, p)?,
+        (None, None) => enhance(&img, &params)?,
     };
     let encoded = encode_image(&out, format)?;
     std::fs::write(&args.output, encoded)

@@ -31,6 +31,7 @@ pub mod ancuti;
 pub mod compensate;
 pub mod fusion;
 pub mod ghe;
+pub mod seathru;
 pub mod synthetic;
 pub mod unsharp;
 pub mod whitebalance;
@@ -70,6 +71,9 @@ pub enum Method {
     Unsharp,
     Fusion,
     Ancuti,
+    /// Depth-aware restoration (SPEC §8, [`seathru`]): needs a range source, so it is not a
+    /// step of [`enhance`]; the pipeline runs it with the request's range.
+    Seathru,
 }
 
 impl Method {
@@ -123,12 +127,20 @@ pub enum EnhanceError {
     InvalidAlpha(f32),
     #[error("image too large to enhance: {0} pixels (at most 4294967295)")]
     TooLarge(u64),
+    #[error("{}", NEEDS_RANGE)]
+    NeedsRange,
 }
+
+/// What a `seathru` request without range is told.
+pub const NEEDS_RANGE: &str = "method seathru needs a range source: a 'depth' part (a metric depth map), \
+     a 'points' part (range points), or range_min and range_max (metres, for the model's relative map)";
 
 impl EnhanceError {
     pub fn kind(&self) -> crate::ErrorKind {
         match self {
-            EnhanceError::TooLarge(_) => crate::ErrorKind::Unprocessable,
+            EnhanceError::TooLarge(_) | EnhanceError::NeedsRange => {
+                crate::ErrorKind::Unprocessable
+            }
             _ => crate::ErrorKind::BadParameter,
         }
     }
@@ -231,6 +243,9 @@ impl Exec<'_> {
 
 fn run(img: &RgbImage, params: &EnhanceParams, exec: Exec<'_>) -> Result<RgbImage, EnhanceError> {
     params.validate()?;
+    if params.method == Method::Seathru {
+        return Err(EnhanceError::NeedsRange);
+    }
     let (w, h) = (img.width() as usize, img.height() as usize);
     if params.method == Method::None || w == 0 || h == 0 {
         return Ok(img.clone());

@@ -170,8 +170,15 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                 sigma: q.sigma,
                 compensate_blue: q.compensate_blue,
                 format: q.format.clone(),
+                ..Default::default()
             };
             let params = params_of(&eq)?;
+            if params.method == crate::enhance::Method::Seathru {
+                return Err(ApiError::bad_parameter(
+                    "method=seathru needs a range for every frame and is not available on /stream; \
+                     use POST /enhance?method=seathru",
+                ));
+            }
             let format = image_format(eq.format.as_deref(), headers)?;
             Ok(Work::Enhance { params, format })
         }
