@@ -31,7 +31,10 @@ use image::RgbImage;
 #[derive(Debug, Clone, PartialEq)]
 pub enum RangeInput {
     /// Depth-file bytes; `scale` is metres per count for integer files without metadata.
-    Depth { bytes: bytes::Bytes, scale: Option<f64> },
+    Depth {
+        bytes: bytes::Bytes,
+        scale: Option<f64>,
+    },
     /// Range points.
     Points(PointsInput),
     /// The relative map between these ranges (metres).
@@ -66,11 +69,18 @@ impl RangeInput {
             given.push(RangeInput::Relative { min, max });
         }
         match given.len() {
-            0 => Err(Error::new(ErrorKind::Unprocessable, crate::enhance::NEEDS_RANGE)),
+            0 => Err(Error::new(
+                ErrorKind::Unprocessable,
+                crate::enhance::NEEDS_RANGE,
+            )),
             1 => Ok(given.pop().expect("one")),
             _ => Err(Error::bad_parameter(format!(
                 "give exactly one range source for seathru, got {}",
-                given.iter().map(RangeInput::name).collect::<Vec<_>>().join(" and ")
+                given
+                    .iter()
+                    .map(RangeInput::name)
+                    .collect::<Vec<_>>()
+                    .join(" and ")
             ))),
         }
     }
@@ -219,8 +229,16 @@ fn relative_prior(img: &RgbImage) -> Result<crate::pipeline::Prediction> {
 /// Resize a map whose samples may lack range, without letting those pull valid ones.
 fn resize_valid(map: &DepthMap, w: u32, h: u32) -> DepthMap {
     let ok = |z: f32| z > 0.0 && z <= seathru::MAX_RANGE;
-    let vals: Vec<f32> = map.data.iter().map(|&z| if ok(z) { z } else { 0.0 }).collect();
-    let wts: Vec<f32> = map.data.iter().map(|&z| if ok(z) { 1.0 } else { 0.0 }).collect();
+    let vals: Vec<f32> = map
+        .data
+        .iter()
+        .map(|&z| if ok(z) { z } else { 0.0 })
+        .collect();
+    let wts: Vec<f32> = map
+        .data
+        .iter()
+        .map(|&z| if ok(z) { 1.0 } else { 0.0 })
+        .collect();
     let (sw, sh, dw, dh) = (
         map.width as usize,
         map.height as usize,

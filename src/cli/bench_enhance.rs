@@ -179,7 +179,8 @@ pub fn run(args: BenchEnhanceArgs) -> anyhow::Result<()> {
         enhance_cpu_ms: (!cpu.is_empty()).then(|| median(&mut cpu)),
         mpix_per_s: f64::from(width) * f64::from(height) / 1e6 / (enhance_ms / 1e3),
         seathru: range.as_ref().map(|r| {
-            let (fit_ms, apply_ms, fusion_ms) = (median(&mut fit), median(&mut app), median(&mut fus));
+            let (fit_ms, apply_ms, fusion_ms) =
+                (median(&mut fit), median(&mut app), median(&mut fus));
             SeathruTimes {
                 source: r.name().to_string(),
                 range_ms: median(&mut rng),

@@ -97,8 +97,17 @@ impl RangeArgs {
             }
             None => None,
         };
-        let pair = range_pair(self.range_min, self.range_max)
-            .map_err(|e| super::UsageError(e.detail))?;
+        let pair =
+            range_pair(self.range_min, self.range_max).map_err(|e| super::UsageError(e.detail))?;
+        if depth.is_none() && points.is_none() && pair.is_none() {
+            return Err(super::UsageError(
+                "--method seathru needs a range source: --depth FILE (a metric depth map), \
+                 --points FILE [--points-frame WxH] (range points), or --range-min A --range-max B \
+                 (metres, for the model's relative map)"
+                    .into(),
+            )
+            .into());
+        }
         RangeInput::choose(depth, points, pair).map_err(|e| super::UsageError(e.detail).into())
     }
 }

@@ -3,6 +3,11 @@
 //! UCIQE always) and print one row per method, Markdown or JSON.
 //!
 //! The mathematics is `crate::eval::quality`; this file lists folders, decodes and prints.
+//!
+//! `--depth DIR` (metric maps, paired by stem as `evaluate`'s dataset mode pairs ground truth:
+//! `S.tif`, `S_depth.tif`, …) or `--points DIR` (`S_features.csv`, `S.csv`, `S.json`) gives
+//! `seathru` its range per image and adds its row; an image without a range file is skipped
+//! and listed.
 
 use super::evaluate::TableFormat;
 use super::list;
@@ -38,6 +43,22 @@ pub struct EvaluateEnhanceArgs {
     /// Worker threads (default: the number of cores).
     #[arg(long)]
     pub workers: Option<usize>,
+
+    /// Folder of metric depth maps for `seathru`, paired by stem (`S.tif`, `S_depth.tif`, …).
+    #[arg(long, conflicts_with = "points")]
+    pub depth: Option<PathBuf>,
+
+    /// Metres per count of integer depth files without aquadepth metadata.
+    #[arg(long, requires = "depth")]
+    pub depth_scale: Option<f64>,
+
+    /// Folder of range points files for `seathru` (`S_features.csv`, `S.csv` or `S.json`).
+    #[arg(long)]
+    pub points: Option<PathBuf>,
+
+    /// Frame WIDTHxHEIGHT of the points' row/column (default: each image's pixels).
+    #[arg(long, requires = "points")]
+    pub points_frame: Option<crate::depth::points::Frame>,
 }
 
 fn parse_method(s: &str) -> Result<Method, String> {
@@ -47,11 +68,23 @@ fn parse_method(s: &str) -> Result<Method, String> {
 }
 
 pub fn run(args: EvaluateEnhanceArgs) -> anyhow::Result<()> {
+    let ranged = args.depth.is_some() || args.points.is_some();
     let methods: Vec<Method> = if args.compare.is_empty() {
-        DEFAULT_METHODS.to_vec()
+        let mut m = DEFAULT_METHODS.to_vec();
+        if ranged {
+            m.push(Method::Seathru);
+        }
+        m
     } else {
         args.compare.clone()
     };
+    if methods.contains(&Method::Seathru) && !ranged {
+        return Err(super::UsageError(
+            "seathru needs a range per image: --depth DIR (metric maps) or --points DIR".into(),
+        )
+        .into());
+    }
+    let depth_files = args.depth.as_deref().map(list).transpose()?;
     for (i, m) in methods.iter().enumerate() {
         if methods[..i].contains(m) {
             bail!("method '{m}' appears twice in --compare");
@@ -88,7 +121,53 @@ pub fn run(args: EvaluateEnhanceArgs) -> anyhow::Result<()> {
         };
         Ok((img, reference))
     };
-    let run_method = |img: &image::RgbImage, method: Method| {
+    // The range file of an image, by stem.
+    let depth_of: std::collections::BTreeMap<String, String> = match &depth_files {
+        Some(files) => crate::eval::dataset::pair_by_stem(&images, files)
+            .pairs
+            .into_iter()
+            .map(|p| (p.image, p.gt))
+            .collect(),
+        None => Default::default(),
+    };
+    let range_of = |p: &QualityPair| -> Result<crate::restore::RangeInput, String> {
+        if let Some(dir) = &args.depth {
+            let name = depth_of.get(&p.image).ok_or_else(|| {
+                format!("no depth map for stem '{}' in {}", p.stem, dir.display())
+            })?;
+            let bytes =
+                std::fs::read(dir.join(name)).map_err(|e| format!("cannot read {name}: {e}"))?;
+            return Ok(crate::restore::RangeInput::Depth {
+                bytes: bytes.into(),
+                scale: args.depth_scale,
+            });
+        }
+        let dir = args
+            .points
+            .as_ref()
+            .expect("seathru runs only with a range folder");
+        let name = crate::eval::points::points_file_names(&p.stem)
+            .into_iter()
+            .find(|n| dir.join(n).is_file())
+            .ok_or_else(|| format!("no points file for stem '{}' in {}", p.stem, dir.display()))?;
+        let bytes =
+            std::fs::read(dir.join(&name)).map_err(|e| format!("cannot read {name}: {e}"))?;
+        let points = crate::depth::points::parse(&bytes).map_err(|e| format!("{name}: {e}"))?;
+        Ok(crate::restore::RangeInput::Points(
+            crate::pipeline::PointsInput {
+                points,
+                frame: args.points_frame,
+                method: Default::default(),
+            },
+        ))
+    };
+    let run_method = |p: &QualityPair, img: &image::RgbImage, method: Method| {
+        if method == Method::Seathru {
+            let range = range_of(p)?;
+            return crate::restore::restore(img, &range, &limits)
+                .map(|r| r.image)
+                .map_err(|e| e.to_string());
+        }
         let params = EnhanceParams {
             method,
             ..EnhanceParams::default()

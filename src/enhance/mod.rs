@@ -80,6 +80,22 @@ impl Method {
     /// Every method, in pipeline order.
     pub const ALL: &'static [Method] = <Method as strum::VariantArray>::VARIANTS;
 
+    /// The methods [`enhance`] runs on an image alone: all but `seathru`, which needs range.
+    pub const GLOBAL: &'static [Method] = &[
+        Method::None,
+        Method::Compensate,
+        Method::Whitebalance,
+        Method::Ghe,
+        Method::Unsharp,
+        Method::Fusion,
+        Method::Ancuti,
+    ];
+
+    /// Whether the method needs the frame's range (`seathru`).
+    pub fn needs_range(self) -> bool {
+        self == Method::Seathru
+    }
+
     pub fn name(self) -> &'static str {
         self.into()
     }
@@ -138,9 +154,7 @@ pub const NEEDS_RANGE: &str = "method seathru needs a range source: a 'depth' pa
 impl EnhanceError {
     pub fn kind(&self) -> crate::ErrorKind {
         match self {
-            EnhanceError::TooLarge(_) | EnhanceError::NeedsRange => {
-                crate::ErrorKind::Unprocessable
-            }
+            EnhanceError::TooLarge(_) | EnhanceError::NeedsRange => crate::ErrorKind::Unprocessable,
             _ => crate::ErrorKind::BadParameter,
         }
     }

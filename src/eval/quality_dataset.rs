@@ -114,7 +114,9 @@ impl Serialize for QualityReport {
     }
 }
 
-/// Enhance every pair's image with every method and score it; average per method.
+/// Enhance every pair's image with every method and score it; average per method. `enhance`
+/// gets the pair too, so a method that needs more than the image (`seathru`'s range) can
+/// find the pair's file.
 ///
 /// A pair is skipped (and reported) when it cannot be loaded, when any method fails, or when
 /// it cannot be scored (a reference of another size, an image under 11×11 for SSIM), so every
@@ -129,7 +131,7 @@ pub fn run<L, E, G>(
 ) -> QualityReport
 where
     L: Fn(&QualityPair) -> Result<(RgbImage, Option<RgbImage>), String> + Sync,
-    E: Fn(&RgbImage, Method) -> Result<RgbImage, String> + Sync,
+    E: Fn(&QualityPair, &RgbImage, Method) -> Result<RgbImage, String> + Sync,
     G: Fn() + Sync,
 {
     let per_pair: Vec<Result<Vec<QualityScores>, Skipped>> = pairs
@@ -144,7 +146,7 @@ where
                 methods
                     .iter()
                     .map(|&m| {
-                        let out = enhance(&img, m).map_err(|e| skipped(format!("{m}: {e}")))?;
+                        let out = enhance(p, &img, m).map_err(|e| skipped(format!("{m}: {e}")))?;
                         quality::score(&out, reference.as_ref())
                             .map_err(|e| skipped(format!("{m}: {e}")))
                     })

@@ -199,9 +199,9 @@ pub async fn enhance(
     }
     let (bytes, depth, points) = if media_type(&headers).as_deref() == Some("multipart/form-data") {
         let mut parts = multipart_parts(req, &["image", "depth", "points"]).await?;
-        let image = parts
-            .remove("image")
-            .ok_or_else(|| ApiError::bad_parameter("the multipart body has no field named 'image'"))?;
+        let image = parts.remove("image").ok_or_else(|| {
+            ApiError::bad_parameter("the multipart body has no field named 'image'")
+        })?;
         (image, parts.remove("depth"), parts.remove("points"))
     } else {
         (ImageUpload::from_request(req, &()).await?.0, None, None)
@@ -221,13 +221,18 @@ pub async fn enhance(
         q.points_method.as_deref(),
         points.as_deref(),
     )?;
-    let range = crate::restore::RangeInput::choose(depth.map(|d| (d, q.depth_scale)), points, pair)?;
+    let range =
+        crate::restore::RangeInput::choose(depth.map(|d| (d, q.depth_scale)), points, pair)?;
     let (out, fit) = services.restore(bytes, range, format).await?;
     Ok(image_response(out, params.method, Some(fit)))
 }
 
 /// The image answer of `/enhance`, with the restoration's headers for `seathru`.
-fn image_response(out: Encoded, method: Method, fit: Option<crate::pipeline::RestoreFit>) -> Response {
+fn image_response(
+    out: Encoded,
+    method: Method,
+    fit: Option<crate::pipeline::RestoreFit>,
+) -> Response {
     let headers = response_headers(&out, method);
     let mut res = out.bytes.into_response();
     res.headers_mut().extend(headers);

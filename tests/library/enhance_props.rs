@@ -23,13 +23,13 @@ fn gray_image() -> impl Strategy<Value = RgbImage> {
 
 fn any_params() -> impl Strategy<Value = EnhanceParams> {
     (
-        0usize..Method::ALL.len(),
+        0usize..Method::GLOBAL.len(),
         0.0f32..6.0,
         0.0001f32..0.4999,
         any::<bool>(),
     )
         .prop_map(|(m, sigma, alpha, b)| EnhanceParams {
-            method: Method::ALL[m],
+            method: Method::GLOBAL[m],
             sigma,
             alpha,
             compensate_blue: b,

@@ -346,7 +346,7 @@ fn the_runner_skips_unscorable_pairs_and_averages_the_rest() {
         &pairs,
         &[Method::None, Method::Ancuti],
         load,
-        |img, m| {
+        |_, img, m| {
             enhance(
                 img,
                 &EnhanceParams {

@@ -339,7 +339,7 @@ fn pooled_runs_are_identical_to_single_threaded_ones() {
             .num_threads(threads)
             .build()
             .unwrap();
-        for &m in Method::ALL {
+        for &m in Method::GLOBAL {
             for sigma in [0.0, 1.3, 2.0] {
                 let p = EnhanceParams {
                     method: m,
@@ -405,10 +405,13 @@ fn tiny_and_empty_images_work() {
         let img = RgbImage::from_fn(w, h, |x, y| {
             Rgb([(40 * x + 7) as u8, (30 * y + 90) as u8, 200])
         });
-        for &m in Method::ALL {
+        for &m in Method::GLOBAL {
             let out = enhance(&img, &params(m)).unwrap();
             assert_eq!(out.dimensions(), (w, h), "{m}");
         }
+        // seathru needs a range: enhance() says so instead of guessing one.
+        let err = enhance(&img, &params(Method::Seathru)).unwrap_err();
+        assert!(err.to_string().contains("range_min"), "{err}");
     }
     // One pixel: a constant image, so whitebalance/ghe/unsharp leave the compensated pixel.
     let one = RgbImage::from_pixel(1, 1, Rgb([12, 200, 99]));

@@ -23,6 +23,7 @@ mod enhance_cli;
 mod enhance_props;
 mod enhance_quality;
 mod enhance_scene;
+mod enhance_seathru;
 mod enhance_steps;
 mod eval_cap;
 mod eval_cli;
