@@ -1106,7 +1106,7 @@ mod tests {
         let f = fit_backscatter(&z, &y);
         // The curves, not each parameter (they trade off along them): the whole model within
         // 0.006 (the rate grids are log-spaced, 1.25 apart before refining), its backscatter
-        // term (what is subtracted) within 0.015.
+        // term (what is subtracted) within 0.03: a slow J′ term can stand in for part of it.
         let total = |b: f64, bb: f64, j: f64, bd: f64, z: f64| {
             (b * (1.0 - (-bb * z).exp()), j * (-bd * z).exp())
         };
@@ -1124,7 +1124,7 @@ mod tests {
                 "model at {zz}: {g:?} vs {t:?}"
             );
             assert!(
-                (g.0 - t.0).abs() < 0.015,
+                (g.0 - t.0).abs() < 0.03,
                 "B({zz}) = {}, truth {}: {f:?}",
                 g.0,
                 t.0
