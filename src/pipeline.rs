@@ -509,6 +509,7 @@ impl Services {
         bytes: Bytes,
         range: crate::restore::RangeInput,
         format: ImageFormat,
+        cache: Option<Arc<crate::restore::FitCache>>,
     ) -> Result<(Encoded, RestoreFit)> {
         let limits = self.limits;
         let ((out, fit, mut timings), queue) = self
@@ -517,7 +518,7 @@ impl Services {
                 let t = Instant::now();
                 let img = codec::decode_rgb8(&bytes, &limits)?;
                 timings.decode = t.elapsed();
-                let r = crate::restore::restore(&img, &range, &limits)?;
+                let r = crate::restore::restore_with(&img, &range, &limits, cache.as_deref())?;
                 timings.preprocess = r.range_time;
                 timings.enhance = r.fit_time + r.apply_time;
                 let t = Instant::now();

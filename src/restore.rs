@@ -18,6 +18,12 @@
 //!
 //! Why the native prior for points and relative: it is always available (no weights), runs
 //! at the input resolution in a few milliseconds, and keeps a `seathru` request one CPU job.
+//!
+//! Video ([`FitCache`], used by `/stream`): a stream keeps its last fit and applies it to the
+//! next frames; it refits every [`REFIT_FRAMES`] frames, or at once when the scene changes:
+//! when any channel's mean linear value of the frame moves by more than [`SCENE_CHANGE`]
+//! (relative) from the frame the model was fitted on. A reused frame costs the range map and
+//! the apply step only.
 
 use crate::codec::{self, DecodeLimits, DepthReadOptions};
 use crate::depth::resize::resize_plane;
@@ -144,6 +150,8 @@ pub struct Restored {
     pub image: RgbImage,
     pub model: SeathruModel,
     pub range: RangeReport,
+    /// Whether this frame was fitted (false: a cached model was applied).
+    pub refitted: bool,
     /// Time to make the range map, to fit, and to apply.
     pub range_time: std::time::Duration,
     pub fit_time: std::time::Duration,
@@ -159,6 +167,7 @@ impl Restored {
                 "source".into(),
                 serde_json::to_value(&self.range).unwrap_or_default(),
             );
+            m.insert("refitted".into(), self.refitted.into());
         }
         v
     }
@@ -284,14 +293,100 @@ pub fn relative_to_metric(rel: &DepthMap, min: f32, max: f32) -> DepthMap {
     DepthMap::new(rel.width, rel.height, data)
 }
 
+/// Frames a stream applies one fit to before it refits.
+pub const REFIT_FRAMES: u64 = 30;
+/// Relative change of a channel's mean linear value that counts as a new scene.
+pub const SCENE_CHANGE: f64 = 0.15;
+
+/// The last fit of a stream, shared by its frames.
+#[derive(Debug, Default)]
+pub struct FitCache {
+    inner: std::sync::Mutex<Option<CachedFit>>,
+}
+
+#[derive(Debug, Clone)]
+struct CachedFit {
+    model: SeathruModel,
+    /// Frames applied since the fit.
+    uses: u64,
+    signature: [f64; 3],
+}
+
+/// Mean linear value per channel over every 8th pixel of every 8th row.
+fn signature(img: &RgbImage) -> [f64; 3] {
+    let lin = crate::eval::quality::srgb_table();
+    let (mut sum, mut n) = ([0.0f64; 3], 0usize);
+    for y in (0..img.height()).step_by(8) {
+        for x in (0..img.width()).step_by(8) {
+            let p = img.get_pixel(x, y).0;
+            for c in 0..3 {
+                sum[c] += lin[p[c] as usize];
+            }
+            n += 1;
+        }
+    }
+    sum.map(|v| v / n.max(1) as f64)
+}
+
+impl FitCache {
+    /// The cached model if it may serve a frame of this signature (and counts the use).
+    fn reuse(&self, sig: &[f64; 3]) -> Option<SeathruModel> {
+        let mut guard = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let cached = guard.as_mut()?;
+        let changed = (0..3).any(|c| {
+            let (a, b) = (cached.signature[c], sig[c]);
+            (a - b).abs() > SCENE_CHANGE * a.max(b).max(1e-4)
+        });
+        if changed || cached.uses >= REFIT_FRAMES {
+            return None;
+        }
+        cached.uses += 1;
+        Some(cached.model.clone())
+    }
+
+    fn store(&self, model: SeathruModel, signature: [f64; 3]) {
+        let mut guard = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        *guard = Some(CachedFit {
+            model,
+            uses: 1,
+            signature,
+        });
+    }
+}
+
 /// The whole restoration of one decoded frame: range map, fit, apply.
 pub fn restore(img: &RgbImage, input: &RangeInput, limits: &DecodeLimits) -> Result<Restored> {
+    restore_with(img, input, limits, None)
+}
+
+/// [`restore`], reusing the fit in `cache` when it may serve this frame (see the module docs).
+pub fn restore_with(
+    img: &RgbImage,
+    input: &RangeInput,
+    limits: &DecodeLimits,
+    cache: Option<&FitCache>,
+) -> Result<Restored> {
     use std::time::Instant;
     let t = Instant::now();
     let (range, report) = range_map(img, input, limits)?;
     let range_time = t.elapsed();
     let t = Instant::now();
-    let model = seathru::fit(img, &range)?;
+    let sig = cache.map(|_| signature(img));
+    let reused = match (cache, &sig) {
+        (Some(c), Some(s)) => c.reuse(s),
+        _ => None,
+    };
+    let refitted = reused.is_none();
+    let model = match reused {
+        Some(m) => m,
+        None => {
+            let m = seathru::fit(img, &range)?;
+            if let (Some(c), Some(s)) = (cache, sig) {
+                c.store(m.clone(), s);
+            }
+            m
+        }
+    };
     let fit_time = t.elapsed();
     let t = Instant::now();
     let image = seathru::apply(&model, img, &range)?;
@@ -299,6 +394,7 @@ pub fn restore(img: &RgbImage, input: &RangeInput, limits: &DecodeLimits) -> Res
         image,
         model,
         range: report,
+        refitted,
         range_time,
         fit_time,
         apply_time: t.elapsed(),
@@ -342,6 +438,37 @@ mod tests {
         let z = relative_to_metric(&rel, 1.0, 10.0);
         assert!((z.data[0] - 10.0).abs() < 1e-4 && (z.data[3] - 1.0).abs() < 1e-4);
         assert!(z.data.windows(2).all(|p| p[0] > p[1]));
+    }
+
+    #[test]
+    fn a_stream_reuses_its_fit_until_the_scene_changes_or_the_interval_ends() {
+        let img = crate::enhance::synthetic::example_frame(64, 48);
+        let input = RangeInput::Relative { min: 1.0, max: 8.0 };
+        let limits = DecodeLimits::default();
+        let cache = FitCache::default();
+        let first = restore_with(&img, &input, &limits, Some(&cache)).unwrap();
+        assert!(first.refitted);
+        let second = restore_with(&img, &input, &limits, Some(&cache)).unwrap();
+        assert!(!second.refitted);
+        // The reused fit gives the bytes a refit gives on the same frame.
+        assert_eq!(second.image, restore(&img, &input, &limits).unwrap().image);
+        // A darker scene refits at once.
+        let dark = RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb(img.get_pixel(x, y).0.map(|v| v / 2))
+        });
+        assert!(
+            restore_with(&dark, &input, &limits, Some(&cache))
+                .unwrap()
+                .refitted
+        );
+        // And after REFIT_FRAMES uses.
+        let mut refits = 0;
+        for _ in 0..REFIT_FRAMES {
+            refits += restore_with(&dark, &input, &limits, Some(&cache))
+                .unwrap()
+                .refitted as u32;
+        }
+        assert_eq!(refits, 1);
     }
 
     #[test]

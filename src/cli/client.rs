@@ -100,6 +100,26 @@ pub struct EnhanceCmd {
     /// png or jpeg.
     #[arg(long, default_value = "png")]
     pub format: String,
+    /// seathru: a folder of metric depth maps, paired with the images by stem (`S.tif`,
+    /// `S_depth.tif`, …); each goes as the `depth` part.
+    #[arg(long, conflicts_with_all = ["points", "range_min"])]
+    pub depth: Option<PathBuf>,
+    /// seathru: metres per count of integer depth files without aquadepth metadata.
+    #[arg(long, requires = "depth")]
+    pub depth_scale: Option<f64>,
+    /// seathru: a folder of range points files (`S_features.csv`, `S.csv` or `S.json`); each
+    /// goes as the `points` part.
+    #[arg(long, conflicts_with = "range_min")]
+    pub points: Option<PathBuf>,
+    /// seathru: the frame WIDTHxHEIGHT of the points' row/column.
+    #[arg(long, requires = "points")]
+    pub points_frame: Option<String>,
+    /// seathru: the nearest range (metres) for the server's relative map, with --range-max.
+    #[arg(long, requires = "range_max")]
+    pub range_min: Option<f32>,
+    /// seathru: the farthest range (metres), with --range-min.
+    #[arg(long, requires = "range_min")]
+    pub range_max: Option<f32>,
 }
 
 /// `/depth`'s options, by the query's names.
@@ -554,29 +574,81 @@ async fn enhance(c: EnhanceCmd) -> Result<bool, Fail> {
         sigma: c.sigma,
         compensate_blue: c.compensate_blue,
         format: Some(c.format),
+        range_min: c.range_min,
+        range_max: c.range_max,
+        depth_scale: c.depth_scale,
+        points_frame: c.points_frame.clone(),
         ..Default::default()
     };
-    params_of(&q).map_err(|e| usage(problem_detail(e)))?;
+    let params = params_of(&q).map_err(|e| usage(problem_detail(e)))?;
+    let ranged = c.depth.is_some() || c.points.is_some() || c.range_min.is_some();
+    if params.method.needs_range() != ranged {
+        return Err(usage(if ranged {
+            "--depth, --points and --range-min/--range-max are for --method seathru"
+        } else {
+            "--method seathru needs --depth DIR, --points DIR or --range-min/--range-max"
+        }));
+    }
+    // The range file of each image, by stem.
+    let range_dir = c.depth.clone().or(c.points.clone());
+    let depth_names = match &c.depth {
+        Some(dir) => crate::cli::list(dir).map_err(|e| usage(format!("{e:#}")))?,
+        None => Vec::new(),
+    };
+    let range_file = |image: &Path| -> Result<Option<crate::client::RangePart>, JobError> {
+        let Some(dir) = &range_dir else {
+            return Ok(None);
+        };
+        let name = image
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let found = if c.depth.is_some() {
+            crate::eval::dataset::pair_by_stem(std::slice::from_ref(&name), &depth_names)
+                .pairs
+                .pop()
+                .map(|p| p.gt)
+        } else {
+            let stem = image
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or_default();
+            crate::eval::points::points_file_names(stem)
+                .into_iter()
+                .find(|n| dir.join(n).is_file())
+        };
+        let file = found.ok_or_else(|| {
+            JobError::Local(format!("no range file for {name} in {}", dir.display()))
+        })?;
+        let bytes = std::fs::read(dir.join(&file))
+            .map_err(|e| JobError::Local(format!("cannot read {file}: {e}")))?;
+        Ok(Some(if c.depth.is_some() {
+            crate::client::RangePart::Depth(bytes.into())
+        } else {
+            crate::client::RangePart::Points(bytes.into())
+        }))
+    };
     let format = image_format(q.format.as_deref(), &Default::default())
         .map_err(|e| usage(problem_detail(e)))?;
     let (jobs, skipped) = plan(&c.batch, IMAGE_EXTENSIONS, format.extension(), Path::exists)?;
     let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
     let q = &q;
     let client_ref = &client;
-    Ok(run_batch(
-        &client,
-        jobs,
-        skipped,
-        c.batch.concurrency,
-        |bytes, job| async move {
-            let out = client_ref
-                .enhance(bytes, q)
-                .await
+    Ok(
+        run_batch(&client, jobs, skipped, c.batch.concurrency, |bytes, job| {
+            let range = range_file(&job.input.path);
+            async move {
+                let out = match range? {
+                    Some(r) => client_ref.restore(bytes, &r, q).await,
+                    None => client_ref.enhance(bytes, q).await,
+                }
                 .map_err(JobError::Server)?;
-            write(job.out.clone(), out.bytes).await
-        },
+                write(job.out.clone(), out.bytes).await
+            }
+        })
+        .await,
     )
-    .await)
 }
 
 fn sidecar_of(out: &Path) -> PathBuf {

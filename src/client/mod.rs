@@ -134,6 +134,15 @@ impl ClientError {
     }
 }
 
+/// The range part of a `seathru` request ([`Client::restore`]).
+#[derive(Debug, Clone)]
+pub enum RangePart {
+    /// A metric depth map file.
+    Depth(Bytes),
+    /// A range points file (CSV or JSON).
+    Points(Bytes),
+}
+
 /// An `/enhance` answer.
 #[derive(Debug, Clone)]
 pub struct Enhanced {
@@ -301,6 +310,41 @@ impl Client {
                 rb.query(q)
                     .header(reqwest::header::CONTENT_TYPE, "application/octet-stream")
                     .body(image.clone())
+            })
+            .await?;
+        Ok(Enhanced {
+            content_type: header_text(&a.headers, "content-type").unwrap_or_default(),
+            method: header_text(&a.headers, headers::X_ENHANCE_METHOD).unwrap_or_default(),
+            timings: timings_of(&a.headers),
+            bytes: a.body,
+        })
+    }
+
+    /// `POST /enhance?method=seathru` with the frame's range as a multipart part beside the
+    /// image (`depth`: a metric map; `points`: range points). With `range_min`/`range_max` in
+    /// the query instead, [`Client::enhance`] sends it.
+    pub async fn restore(
+        &self,
+        image: Bytes,
+        range: &RangePart,
+        q: &EnhanceQuery,
+    ) -> Result<Enhanced, ClientError> {
+        let a = self
+            .post("/enhance", &|rb| {
+                let (name, bytes) = match range {
+                    RangePart::Depth(b) => ("depth", b),
+                    RangePart::Points(b) => ("points", b),
+                };
+                let form = reqwest::multipart::Form::new()
+                    .part(
+                        "image",
+                        reqwest::multipart::Part::stream(image.clone()).file_name("image"),
+                    )
+                    .part(
+                        name,
+                        reqwest::multipart::Part::stream(bytes.clone()).file_name(name),
+                    );
+                rb.query(q).multipart(form)
             })
             .await?;
         Ok(Enhanced {

@@ -120,6 +120,15 @@ pub fn server_timing(t: &crate::pipeline::Timings) -> HeaderValue {
 /// `X-Enhance-Method`): what `/enhance` answers with and what `/stream` sends in its frame
 /// messages.
 pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
+    response_headers_with(out, method, None)
+}
+
+/// [`response_headers`] plus, for `seathru`, `X-Restore-Source` and `X-Restore-Fit`.
+pub fn response_headers_with(
+    out: &Encoded,
+    method: Method,
+    fit: Option<&crate::pipeline::RestoreFit>,
+) -> HeaderMap {
     let mut h = HeaderMap::new();
     h.insert(
         header::CONTENT_TYPE,
@@ -130,6 +139,12 @@ pub fn response_headers(out: &Encoded, method: Method) -> HeaderMap {
         super::headers::X_ENHANCE_METHOD,
         HeaderValue::from_static(method.name()),
     );
+    if let Some(fit) = fit {
+        h.insert("x-restore-source", HeaderValue::from_static(fit.source));
+        if let Ok(v) = HeaderValue::from_str(&fit.json) {
+            h.insert("x-restore-fit", v);
+        }
+    }
     h
 }
 
@@ -223,7 +238,7 @@ pub async fn enhance(
     )?;
     let range =
         crate::restore::RangeInput::choose(depth.map(|d| (d, q.depth_scale)), points, pair)?;
-    let (out, fit) = services.restore(bytes, range, format).await?;
+    let (out, fit) = services.restore(bytes, range, format, None).await?;
     Ok(image_response(out, params.method, Some(fit)))
 }
 
@@ -233,16 +248,10 @@ fn image_response(
     method: Method,
     fit: Option<crate::pipeline::RestoreFit>,
 ) -> Response {
-    let headers = response_headers(&out, method);
+    let headers = response_headers_with(&out, method, fit.as_ref());
     let mut res = out.bytes.into_response();
     res.headers_mut().extend(headers);
-    let h = res.headers_mut();
-    if let Some(fit) = fit {
-        h.insert("x-restore-source", HeaderValue::from_static(fit.source));
-        if let Ok(v) = HeaderValue::from_str(&fit.json) {
-            h.insert("x-restore-fit", v);
-        }
-    }
-    h.insert(header::VARY, HeaderValue::from_static("accept"));
+    res.headers_mut()
+        .insert(header::VARY, HeaderValue::from_static("accept"));
     res
 }

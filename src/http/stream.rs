@@ -91,6 +91,12 @@ pub struct StreamQuery {
     pub size: Option<String>,
     /// Output encoding: depth `png16` (default), `exr`, `npy`, `colormap`; enhance `png` (default), `jpeg`.
     pub format: Option<String>,
+    /// enhance with `method=seathru`: the nearest range in metres of the prior's relative map (with `range_max`).
+    #[param(exclusive_minimum = 0.0, maximum = 1000.0)]
+    pub range_min: Option<f32>,
+    /// enhance with `method=seathru`: the farthest range in metres (with `range_min`).
+    #[param(exclusive_minimum = 0.0, maximum = 1000.0)]
+    pub range_max: Option<f32>,
     /// The API key, for clients that cannot send an `Authorization` header on a WebSocket
     /// (browsers); checked by the auth layer.
     pub access_token: Option<String>,
@@ -107,13 +113,20 @@ pub enum Work {
         params: EnhanceParams,
         format: ImageFormat,
     },
+    /// `seathru` on the prior's relative map between two ranges, the fit reused across
+    /// frames (`crate::restore::FitCache`: refit every 30 frames or on a scene change).
+    Restore {
+        range: (f32, f32),
+        format: ImageFormat,
+        cache: Arc<crate::restore::FitCache>,
+    },
 }
 
 impl Work {
     fn mode(&self) -> &'static str {
         match self {
             Work::Depth { .. } => "depth",
-            Work::Enhance { .. } => "enhance",
+            Work::Enhance { .. } | Work::Restore { .. } => "enhance",
         }
     }
 }
@@ -132,6 +145,8 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
             for (name, given) in [
                 ("method", q.method.is_some()),
                 ("compensate_blue", q.compensate_blue.is_some()),
+                ("range_min", q.range_min.is_some()),
+                ("range_max", q.range_max.is_some()),
             ] {
                 if given {
                     return Err(not_for("depth", name, "enhance"));
@@ -173,10 +188,25 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                 ..Default::default()
             };
             let params = params_of(&eq)?;
+            let pair = crate::restore::range_pair(q.range_min, q.range_max)?;
             if params.method == crate::enhance::Method::Seathru {
+                let Some(range) = pair else {
+                    return Err(ApiError::from(crate::error::Error::new(
+                        ErrorKind::Unprocessable,
+                        "method=seathru on /stream needs range_min and range_max (metres): the frames \
+                         carry no depth or points part, so the prior's relative map is scaled to them",
+                    )));
+                };
+                let format = image_format(eq.format.as_deref(), headers)?;
+                return Ok(Work::Restore {
+                    range,
+                    format,
+                    cache: Arc::new(crate::restore::FitCache::default()),
+                });
+            }
+            if pair.is_some() {
                 return Err(ApiError::bad_parameter(
-                    "method=seathru needs a range for every frame and is not available on /stream; \
-                     use POST /enhance?method=seathru",
+                    "range_min and range_max apply only to method=seathru",
                 ));
             }
             let format = image_format(eq.format.as_deref(), headers)?;
@@ -313,6 +343,27 @@ async fn process(
                     let headers = super::enhance::response_headers(&out, params.method);
                     (headers, out.timings, out.bytes)
                 })
+            }
+            Work::Restore {
+                range,
+                format,
+                cache,
+            } => {
+                let input = crate::restore::RangeInput::Relative {
+                    min: range.0,
+                    max: range.1,
+                };
+                services
+                    .restore(bytes, input, *format, Some(cache.clone()))
+                    .await
+                    .map(|(out, fit)| {
+                        let headers = super::enhance::response_headers_with(
+                            &out,
+                            crate::enhance::Method::Seathru,
+                            Some(&fit),
+                        );
+                        (headers, out.timings, out.bytes)
+                    })
             }
         },
     };

@@ -267,3 +267,61 @@ async fn the_cli_writes_the_bytes_the_server_answers() {
     }
     s.stop().await;
 }
+
+#[tokio::test]
+async fn the_client_sends_each_frames_range_file_by_stem() {
+    let s = Server::start(&[]).await;
+    let dir = tempfile::tempdir().unwrap();
+    let (frames, depth, out) = (
+        dir.path().join("frames"),
+        dir.path().join("depth"),
+        dir.path().join("out"),
+    );
+    std::fs::create_dir_all(&frames).unwrap();
+    std::fs::create_dir_all(&depth).unwrap();
+    for stem in ["a", "b"] {
+        std::fs::write(frames.join(format!("{stem}.png")), png(&scene(W, H))).unwrap();
+    }
+    // Only `a` has a map (FLSea's naming): `b` fails and is listed, `a` is written.
+    std::fs::write(depth.join("a_depth.npy"), depth_npy(W, H)).unwrap();
+    let o = tokio::process::Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+        .args(["client", "enhance", "--server", &s.url("")])
+        .args(["--method", "seathru", "--depth", depth.to_str().unwrap()])
+        .args(["-o", out.to_str().unwrap(), frames.to_str().unwrap()])
+        .output()
+        .await
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["done"], 1, "{summary}");
+    let failed = summary["failed"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{summary}");
+    assert!(failed[0].to_string().contains("no range file"), "{summary}");
+    // The written frame is what the server answers for the same pair.
+    let res = post(
+        &s,
+        &[("method", "seathru")],
+        form(&[("depth", depth_npy(W, H))]),
+    )
+    .await;
+    assert_eq!(
+        res.bytes().await.unwrap().to_vec(),
+        std::fs::read(out.join("a.png")).unwrap()
+    );
+    // seathru without a range folder is a usage error.
+    let o = tokio::process::Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+        .args(["client", "enhance", "--server", &s.url("")])
+        .args([
+            "--method",
+            "seathru",
+            "-o",
+            out.to_str().unwrap(),
+            frames.to_str().unwrap(),
+        ])
+        .output()
+        .await
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--depth"));
+    s.stop().await;
+}

@@ -317,6 +317,48 @@ async fn frames_over_the_body_limit_are_refused_and_far_over_it_close_the_stream
     }
 }
 
+#[tokio::test]
+async fn seathru_reuses_its_fit_until_the_scene_changes() {
+    let s = Server::start(&[]).await;
+    let mut ws = connect(&ws_url(
+        &s,
+        "?mode=enhance&method=seathru&range_min=1&range_max=7",
+    ))
+    .await;
+    let frame = png(&scene(80, 60));
+    let mut refits = Vec::new();
+    for i in 0..3u64 {
+        send(&mut ws, frame.clone()).await;
+        let r = reply(&mut ws).await;
+        assert_eq!(r.frame(), i);
+        assert_eq!(r.meta["headers"]["x-enhance-method"], "seathru");
+        assert_eq!(r.meta["headers"]["x-restore-source"], "relative");
+        let fit: Value =
+            serde_json::from_str(r.meta["headers"]["x-restore-fit"].as_str().unwrap()).unwrap();
+        refits.push(fit["refitted"].as_bool().unwrap());
+        assert_eq!(decoded_size(&r.body.unwrap()), (80, 60));
+    }
+    assert_eq!(refits, [true, false, false], "fit once, then apply");
+    // A darker scene refits at once.
+    let dark = image::RgbImage::from_fn(80, 60, |x, y| {
+        image::Rgb(scene(80, 60).get_pixel(x, y).0.map(|v| v / 3))
+    });
+    send(&mut ws, png(&dark)).await;
+    let r = reply(&mut ws).await;
+    let fit: Value =
+        serde_json::from_str(r.meta["headers"]["x-restore-fit"].as_str().unwrap()).unwrap();
+    assert_eq!(fit["refitted"], true);
+    // Without a range the handshake is refused, naming what to send.
+    let (status, body) = refused(ws_url(&s, "?mode=enhance&method=seathru")).await;
+    assert_eq!(status, 422, "{body}");
+    assert!(
+        body["detail"].as_str().unwrap().contains("range_min"),
+        "{body}"
+    );
+    let (status, _) = refused(ws_url(&s, "?mode=depth&range_min=1&range_max=5")).await;
+    assert_eq!(status, 400);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_parameters_refuse_the_handshake_with_a_problem() {
     let s = Server::start(&[]).await;
