@@ -8,7 +8,7 @@
 //! (Debian's `firefox-esr`; `cargo install geckodriver`, which Debian does not package), so
 //! the suite stays on Chromium alone and Firefox is checked on demand (docs/http.md).
 
-use crate::http_support::{Server, gt_png16_mm, png, scene};
+use crate::http_support::{Server, gt_png16_mm, npy_f32, png, scene, scene_depth};
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
@@ -365,6 +365,62 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         .await;
         assert_eq!(stages, 7, "one row per Server-Timing stage");
         screenshot(&browser, &dir, "2-upload.png").await;
+
+        // seathru: the menu offers it (and ancuti); picking it shows the range inputs, and a
+        // depth map gives the restored frame with its fit summary.
+        let options = js(
+            &browser,
+            "return [...document.querySelectorAll('#method option')].map((o) => o.value);",
+        )
+        .await;
+        for m in ["ancuti", "seathru"] {
+            assert!(options.as_array().unwrap().contains(&json!(m)), "{options}");
+        }
+        assert_eq!(
+            js(&browser, "return document.getElementById('range-inputs').hidden;").await,
+            true
+        );
+        browser
+            .find(Locator::Css("#method option[value='seathru']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        assert_eq!(
+            js(&browser, "return document.getElementById('range-inputs').hidden;").await,
+            false
+        );
+        let depth_path = dir.join("scene-depth.npy");
+        let depth: Vec<f32> = (0..h)
+            .flat_map(|y| (0..w).map(move |x| scene_depth(x, y, w, h)))
+            .collect();
+        std::fs::write(&depth_path, npy_f32(w, h, &depth)).unwrap();
+        browser
+            .find(Locator::Id("range-depth"))
+            .await
+            .unwrap()
+            .send_keys(depth_path.to_str().unwrap())
+            .await
+            .unwrap();
+        browser.find(Locator::Id("run")).await.unwrap().click().await.unwrap();
+        wait_until(
+            &browser,
+            "the seathru fit summary",
+            "return !document.getElementById('restore-fit').hidden
+               && document.getElementById('enh-method').textContent === '(seathru)';",
+            Duration::from_secs(60),
+        )
+        .await;
+        let fit = js(&browser, "return document.getElementById('restore-fit').textContent").await;
+        assert!(fit.as_str().unwrap().contains("range from depth"), "{fit}");
+        let enhanced = js(
+            &browser,
+            "const i = document.getElementById('img-enhanced'); return [i.naturalWidth, i.naturalHeight];",
+        )
+        .await;
+        assert_eq!(enhanced, json!([w, h]));
+        screenshot(&browser, &dir, "3-seathru.png").await;
 
         // Live: eight frames, offered as fast as possible at one worker. Frame 0 is large so
         // the worker is busy while the others arrive: some are dropped, the last answered.

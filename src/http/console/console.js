@@ -157,6 +157,44 @@ function metricsTable(result) {
   table.hidden = false;
 }
 
+// seathru needs the frame's range: exactly one of a depth map, points, or a span.
+function rangeRequest(file, type, body) {
+  const depth = $("range-depth").files[0];
+  const points = $("range-points").files[0];
+  const min = $("range-min").value.trim();
+  const max = $("range-max").value.trim();
+  const q = new URLSearchParams({ method: "seathru", format: "png" });
+  if (depth || points) {
+    const form = new FormData();
+    form.append("image", file);
+    if (depth) form.append("depth", depth);
+    if (points) form.append("points", points);
+    const frame = $("range-points-frame").value.trim();
+    if (points && frame) q.set("points_frame", frame);
+    return [`/enhance?${q}`, { method: "POST", body: form }];
+  }
+  if (min) q.set("range_min", min);
+  if (max) q.set("range_max", max);
+  return [`/enhance?${q}`, { method: "POST", body, headers: { "Content-Type": type } }];
+}
+
+// One line a person reads: source, fallback, β_D range and B∞ of the fit.
+function fitSummary(header) {
+  if (!header) return "";
+  try {
+    const f = JSON.parse(header);
+    const r = (v) => v.map((x) => x.toFixed(2)).join("/");
+    const src = f.source.source + (f.source.approximate ? " (approximate)" : "")
+      + (f.source.points ? `, ${f.source.points.used} points used, ${f.source.points.rejected} rejected` : "")
+      + (f.source.resized_from ? `, map resized from ${f.source.resized_from.join("×")}` : "");
+    const beta = f.beta_d.map((b) => `${b[0].toFixed(2)}–${b[1].toFixed(2)}`).join(" / ");
+    return `range from ${src}; ${f.range[0].toFixed(1)}–${f.range[1].toFixed(1)} m; B∞ R/G/B ${r(f.b_inf)}; β_D R/G/B ${beta} /m`
+      + (f.fallback ? `; fallback: ${f.fallback}` : "");
+  } catch (_) {
+    return "";
+  }
+}
+
 async function runUpload() {
   const file = $("image-file").files[0];
   if (!file) { showError("Pick or drop an image first."); return; }
@@ -169,13 +207,22 @@ async function runUpload() {
   const type = file.type || "application/octet-stream";
   $("run").disabled = true;
   try {
+    // seathru is not a pre-enhancement of the depth model: the depth panel then uses fusion.
+    const seathru = method === "seathru";
+    const [enhUrl, enhInit] = seathru
+      ? rangeRequest(file, type, body)
+      : [`/enhance?method=${encodeURIComponent(method)}&format=png`, { method: "POST", body, headers: { "Content-Type": type } }];
+    const depthEnhance = seathru ? "fusion" : method;
     const [enh, dep] = await Promise.all([
-      api(`/enhance?method=${encodeURIComponent(method)}&format=png`, { method: "POST", body, headers: { "Content-Type": type } }),
-      api(`/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(method)}&refine=${encodeURIComponent(refine)}`,
+      api(enhUrl, enhInit),
+      api(`/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(depthEnhance)}&refine=${encodeURIComponent(refine)}`,
         { method: "POST", body, headers: { "Content-Type": type } }),
     ]);
     $("img-enhanced").src = setUrl("enhanced", await enh.blob());
     $("enh-method").textContent = `(${enh.headers.get("x-enhance-method")})`;
+    const fit = fitSummary(enh.headers.get("x-restore-fit"));
+    $("restore-fit").textContent = fit;
+    $("restore-fit").hidden = !fit;
     $("img-depth").src = setUrl("depth", await dep.blob());
     $("depth-model").textContent = `(${dep.headers.get("x-model")}, ${dep.headers.get("x-depth-convention")})`;
     drawColorbar(Number(dep.headers.get("x-depth-min")), Number(dep.headers.get("x-depth-max")), dep.headers.get("x-depth-convention"));
@@ -221,14 +268,20 @@ function setupDrop() {
 function streamUrl(mode) {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const q = new URLSearchParams({ mode });
+  const method = $("method").value;
   if (mode === "depth") {
     q.set("format", "colormap");
     q.set("model", $("model").value);
-    q.set("enhance", $("method").value);
+    q.set("enhance", method === "seathru" ? "fusion" : method);
     q.set("refine", $("refine").value);
   } else {
-    q.set("method", $("method").value);
+    q.set("method", method);
     q.set("format", "jpeg");
+    // A live seathru stream has only a span to go on (frames carry no depth part).
+    if (method === "seathru") {
+      q.set("range_min", $("range-min").value.trim() || "1");
+      q.set("range_max", $("range-max").value.trim() || "10");
+    }
   }
   if (state.key) q.set("access_token", state.key);
   return `${proto}//${location.host}/stream?${q}`;
@@ -403,7 +456,12 @@ function init() {
     });
   }
   $("run").addEventListener("click", runUpload);
-  $("image-file").addEventListener("change", runUpload);
+  // The range inputs are there only when seathru is picked; picking an image with seathru
+  // waits for Run, as the range file usually comes second.
+  const showRange = () => { $("range-inputs").hidden = $("method").value !== "seathru"; };
+  $("method").addEventListener("change", showRange);
+  showRange();
+  $("image-file").addEventListener("change", () => { if ($("method").value !== "seathru") runUpload(); });
   $("refresh").addEventListener("click", refreshStatus);
   $("live-start").addEventListener("click", startLive);
   $("live-stop").addEventListener("click", () => state.live && state.live.finish("stopped"));
