@@ -134,6 +134,17 @@ impl ClientError {
     }
 }
 
+impl Enhanced {
+    fn from_answer(a: Answer) -> Enhanced {
+        Enhanced {
+            content_type: header_text(&a.headers, "content-type").unwrap_or_default(),
+            method: header_text(&a.headers, headers::X_ENHANCE_METHOD).unwrap_or_default(),
+            timings: timings_of(&a.headers),
+            bytes: a.body,
+        }
+    }
+}
+
 /// The range part of a `seathru` request ([`Client::restore`]).
 #[derive(Debug, Clone)]
 pub enum RangePart {
@@ -312,12 +323,7 @@ impl Client {
                     .body(image.clone())
             })
             .await?;
-        Ok(Enhanced {
-            content_type: header_text(&a.headers, "content-type").unwrap_or_default(),
-            method: header_text(&a.headers, headers::X_ENHANCE_METHOD).unwrap_or_default(),
-            timings: timings_of(&a.headers),
-            bytes: a.body,
-        })
+        Ok(Enhanced::from_answer(a))
     }
 
     /// `POST /enhance?method=seathru` with the frame's range as a multipart part beside the
@@ -347,12 +353,7 @@ impl Client {
                 rb.query(q).multipart(form)
             })
             .await?;
-        Ok(Enhanced {
-            content_type: header_text(&a.headers, "content-type").unwrap_or_default(),
-            method: header_text(&a.headers, headers::X_ENHANCE_METHOD).unwrap_or_default(),
-            timings: timings_of(&a.headers),
-            bytes: a.body,
-        })
+        Ok(Enhanced::from_answer(a))
     }
 
     /// `POST /depth` with the image as the raw body.
