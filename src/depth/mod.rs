@@ -13,6 +13,7 @@
 //!   [`metric`]: metric depth from them and the relative map (SPEC §7).
 
 pub mod guided;
+pub mod mask_guided;
 pub mod metric;
 pub mod points;
 pub mod prior;
