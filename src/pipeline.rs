@@ -474,32 +474,15 @@ impl Services {
         format: ImageFormat,
     ) -> Result<Encoded> {
         params.validate()?;
-        let limits = self.limits;
-        let ((out, mut timings), queue) = self
-            .on_cpu(move || {
-                let mut timings = Timings::default();
-                let t = Instant::now();
-                let img = codec::decode_rgb8(&bytes, &limits)?;
-                timings.decode = t.elapsed();
+        let (out, ()) = self
+            .image_job(bytes, format, move |img, timings| {
                 let t = Instant::now();
                 let img = enhance_image(img, &params)?;
                 timings.enhance = t.elapsed();
-                let t = Instant::now();
-                let bytes = codec::encode_image(&img, format)?;
-                timings.encode = t.elapsed();
-                Ok(((bytes, img.width(), img.height()), timings))
+                Ok((img, ()))
             })
             .await?;
-        timings.queue = queue;
-        let (bytes, width, height) = out;
-        Ok(Encoded {
-            bytes,
-            format,
-            content_type: format.content_type(),
-            width,
-            height,
-            timings,
-        })
+        Ok(out)
     }
 
     /// `POST /enhance?method=seathru`: decode → range map → fit → apply → encode, one CPU-pool
@@ -512,23 +495,39 @@ impl Services {
         cache: Option<Arc<crate::restore::FitCache>>,
     ) -> Result<(Encoded, RestoreFit)> {
         let limits = self.limits;
-        let ((out, fit, mut timings), queue) = self
+        self.image_job(bytes, format, move |img, timings| {
+            let r = crate::restore::restore_with(&img, &range, &limits, cache.as_deref())?;
+            timings.preprocess = r.range_time;
+            timings.enhance = r.fit_time + r.apply_time;
+            let fit = RestoreFit {
+                source: r.range.source,
+                json: r.fit_json().to_string(),
+            };
+            Ok((r.image, fit))
+        })
+        .await
+    }
+
+    /// One CPU-pool job: decode `bytes`, turn the image into another with `work` (which
+    /// records its stages in the timings and may return a value beside it), encode it.
+    async fn image_job<T: Send + 'static>(
+        &self,
+        bytes: Bytes,
+        format: ImageFormat,
+        work: impl FnOnce(RgbImage, &mut Timings) -> Result<(RgbImage, T)> + Send + 'static,
+    ) -> Result<(Encoded, T)> {
+        let limits = self.limits;
+        let ((out, extra, mut timings), queue) = self
             .on_cpu(move || {
                 let mut timings = Timings::default();
                 let t = Instant::now();
                 let img = codec::decode_rgb8(&bytes, &limits)?;
                 timings.decode = t.elapsed();
-                let r = crate::restore::restore_with(&img, &range, &limits, cache.as_deref())?;
-                timings.preprocess = r.range_time;
-                timings.enhance = r.fit_time + r.apply_time;
+                let (img, extra) = work(img, &mut timings)?;
                 let t = Instant::now();
-                let encoded = codec::encode_image(&r.image, format)?;
+                let bytes = codec::encode_image(&img, format)?;
                 timings.encode = t.elapsed();
-                let fit = RestoreFit {
-                    source: r.range.source,
-                    json: r.fit_json().to_string(),
-                };
-                Ok(((encoded, r.image.width(), r.image.height()), fit, timings))
+                Ok(((bytes, img.width(), img.height()), extra, timings))
             })
             .await?;
         timings.queue = queue;
@@ -542,7 +541,7 @@ impl Services {
                 height,
                 timings,
             },
-            fit,
+            extra,
         ))
     }
 

@@ -237,7 +237,7 @@ fn relative_prior(img: &RgbImage) -> Result<crate::pipeline::Prediction> {
 
 /// Resize a map whose samples may lack range, without letting those pull valid ones.
 fn resize_valid(map: &DepthMap, w: u32, h: u32) -> DepthMap {
-    let ok = |z: f32| z > 0.0 && z <= seathru::MAX_RANGE;
+    let ok = seathru::has_range;
     let vals: Vec<f32> = map
         .data
         .iter()
@@ -267,15 +267,8 @@ fn resize_valid(map: &DepthMap, w: u32, h: u32) -> DepthMap {
 /// Inverse-relative map → metres between `min` and `max` (see the module docs).
 pub fn relative_to_metric(rel: &DepthMap, min: f32, max: f32) -> DepthMap {
     let mut finite: Vec<f32> = rel.data.iter().copied().filter(|v| v.is_finite()).collect();
-    let q = |v: &mut Vec<f32>, p: f64| -> f32 {
-        if v.is_empty() {
-            return 0.0;
-        }
-        let k = ((v.len() - 1) as f64 * p).round() as usize;
-        *v.select_nth_unstable_by(k, f32::total_cmp).1
-    };
-    let lo = q(&mut finite, 0.01);
-    let hi = q(&mut finite, 0.99);
+    let lo = seathru::quantile(&mut finite, 0.01);
+    let hi = seathru::quantile(&mut finite, 0.99);
     let (inv_far, inv_near) = (1.0 / max, 1.0 / min);
     let span = hi - lo;
     let data = rel

@@ -7,7 +7,6 @@
 
 use crate::codec::{DecodeLimits, ImageFormat, decode_rgb8, encode_image};
 use crate::enhance::{EnhanceParams, Method, enhance, enhance_with_pool};
-use crate::pipeline::PointsInput;
 use crate::restore::{RangeInput, range_pair};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -83,20 +82,13 @@ impl RangeArgs {
             )),
             None => None,
         };
-        let points = match &self.points {
-            Some(p) => {
-                let bytes =
-                    std::fs::read(p).with_context(|| format!("reading points {}", p.display()))?;
-                let points = crate::depth::points::parse(&bytes)
-                    .with_context(|| format!("points file {}", p.display()))?;
-                Some(PointsInput {
-                    points,
-                    frame: self.points_frame,
-                    method: Default::default(),
-                })
-            }
-            None => None,
-        };
+        // The points file is read as `aquadepth depth --points` reads it.
+        let points = super::depth::PointsArgs {
+            points: self.points.clone(),
+            points_frame: self.points_frame,
+            points_method: Default::default(),
+        }
+        .load()?;
         let pair =
             range_pair(self.range_min, self.range_max).map_err(|e| super::UsageError(e.detail))?;
         if depth.is_none() && points.is_none() && pair.is_none() {

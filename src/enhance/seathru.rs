@@ -333,7 +333,7 @@ fn check_size(img: &RgbImage, range: &DepthMap) -> Result<(), SeathruError> {
     Ok(())
 }
 
-fn has_range(z: f32) -> bool {
+pub(crate) fn has_range(z: f32) -> bool {
     z > 0.0 && z <= MAX_RANGE
 }
 
@@ -383,7 +383,7 @@ fn samples(img: &RgbImage, range: &DepthMap, fill: f32) -> Samples {
 }
 
 /// `q`-quantile of `v` (reorders it); 0 for an empty slice.
-fn quantile(v: &mut [f32], q: f64) -> f32 {
+pub(crate) fn quantile(v: &mut [f32], q: f64) -> f32 {
     if v.is_empty() {
         return 0.0;
     }
@@ -412,10 +412,10 @@ pub fn fit(img: &RgbImage, range: &DepthMap) -> Result<SeathruModel, SeathruErro
         fallback = Some(Fallback::FlatRange);
     }
 
-    let dark = dark_points(&s, z_lo, z_hi);
     let (backscatter, dark_points) = match fallback {
         Some(_) => (constant_backscatter(&s), 0),
         None => {
+            let dark = dark_points(&s, z_lo, z_hi);
             let bins_hit = dark.iter().filter(|b| !b.is_empty()).count();
             let total: usize = dark.iter().map(Vec::len).sum();
             if bins_hit < 3 || total < 12 {

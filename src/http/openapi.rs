@@ -21,16 +21,6 @@ use super::problem::{PROBLEM_JSON, Problem};
 #[allow(dead_code)]
 pub struct Binary(Vec<u8>);
 
-/// multipart/form-data upload of `/enhance` and `/depth`.
-#[derive(utoipa::ToSchema, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-pub struct ImageForm {
-    /// The image (PNG, JPEG, TIFF or WebP).
-    #[schema(value_type = String, format = Binary)]
-    image: Vec<u8>,
-}
-
 /// multipart/form-data upload of `/evaluate`: one of three shapes, each with only the
 /// parts it may carry (another part is a 400). Which shape fits is also tied to the query:
 /// the enhancement shape needs `kind=enhance`, the other two `kind=depth` (the default).

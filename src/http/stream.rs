@@ -188,6 +188,7 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                 ..Default::default()
             };
             let params = params_of(&eq)?;
+            let format = image_format(eq.format.as_deref(), headers)?;
             let pair = crate::restore::range_pair(q.range_min, q.range_max)?;
             if params.method == crate::enhance::Method::Seathru {
                 let Some(range) = pair else {
@@ -197,7 +198,6 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                          carry no depth or points part, so the prior's relative map is scaled to them",
                     )));
                 };
-                let format = image_format(eq.format.as_deref(), headers)?;
                 return Ok(Work::Restore {
                     range,
                     format,
@@ -209,7 +209,6 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                     "range_min and range_max apply only to method=seathru",
                 ));
             }
-            let format = image_format(eq.format.as_deref(), headers)?;
             Ok(Work::Enhance { params, format })
         }
         other => Err(ApiError::bad_parameter(format!(
