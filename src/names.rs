@@ -47,7 +47,7 @@ mod tests {
     fn unknown_names_keep_their_messages() {
         assert_eq!(
             err::<Refine>("sharp"),
-            "unknown refine 'sharp' (expected guided or none)"
+            "unknown refine 'sharp' (expected guided, none or mask)"
         );
         assert_eq!(
             err::<OutputSize>("huge"),
@@ -95,7 +95,7 @@ mod tests {
 
     #[test]
     fn lists_read_as_prose() {
-        assert_eq!(super::or_list::<Refine>(), "guided or none");
+        assert_eq!(super::or_list::<Refine>(), "guided, none or mask");
         assert_eq!(
             super::comma_list::<Align>(),
             "none, median, scale-shift, auto"

@@ -74,13 +74,42 @@ pub enum Refine {
     Guided,
     /// The model's map as it is.
     None,
+    /// The UDepth authors' refinement: a guided filter whose guide is an uploaded 8-bit
+    /// salient-object mask, `GF(mask, 255·d/max d, r, eps)·max d/255` (`crate::depth::mask_guided`).
+    Mask,
 }
 
 impl Refine {
     pub fn name(self) -> &'static str {
         self.into()
     }
+
+    /// The guided filter's defaults for this refinement: radius 4 and eps 0.01 on the [0, 1]
+    /// luma guide (`guided`); radius 4 and eps 0.2 on the 0–255 mask (`mask`, the authors'
+    /// `gf(mask, depth, 4, 0.2)`). `gf_radius`/`gf_eps` override them.
+    pub fn default_params(self) -> GuidedParams {
+        match self {
+            Refine::Mask => GuidedParams {
+                radius: crate::depth::mask_guided::DEFAULT_RADIUS,
+                eps: crate::depth::mask_guided::DEFAULT_EPS,
+            },
+            Refine::Guided | Refine::None => GuidedParams::default(),
+        }
+    }
+
+    /// `default_params` with the overrides a request gave.
+    pub fn params(self, radius: Option<u32>, eps: Option<f32>) -> GuidedParams {
+        let d = self.default_params();
+        GuidedParams {
+            radius: radius.unwrap_or(d.radius),
+            eps: eps.unwrap_or(d.eps),
+        }
+    }
 }
+
+/// What `refine=mask` says when it has no mask.
+pub const NEEDS_MASK: &str = "refine=mask needs a 'mask': an 8-bit salient-object mask of the frame \
+     (multipart part 'mask' on /depth, 'refine_mask' on /evaluate; --mask / --masks on the CLI)";
 
 fn unknown_refine(s: &str) -> Error {
     Error::bad_parameter(format!(
@@ -137,10 +166,14 @@ pub struct DepthOptions {
     pub enhance: EnhanceParams,
     /// Refinement (default guided).
     pub refine: Refine,
-    /// Guided filter parameters (`gf_radius` 4, `gf_eps` 0.01).
+    /// Guided filter parameters (`gf_radius` 4, `gf_eps` 0.01; 0.2 with `refine=mask`, see
+    /// [`Refine::default_params`]).
     pub guided: GuidedParams,
     /// Output size (default input).
     pub size: OutputSize,
+    /// The guide of `refine=mask`, decoded ([`crate::codec::decode_guide_mask`]) at the size it
+    /// was sent; resized to the map's native resolution when they differ.
+    pub mask: Option<Arc<image::GrayImage>>,
 }
 
 impl DepthOptions {
@@ -153,7 +186,7 @@ impl DepthOptions {
                  use POST /enhance?method=seathru with a depth map, points or range_min/range_max",
             ));
         }
-        if self.refine == Refine::Guided {
+        if self.refine != Refine::None {
             self.guided.validate()?;
         }
         if let Some(m) = &self.model
@@ -162,6 +195,20 @@ impl DepthOptions {
             return Err(Error::bad_parameter("model name must not be empty"));
         }
         Ok(())
+    }
+}
+
+impl DepthOptions {
+    /// A mask exactly when `refine=mask` (400 otherwise): checked once the request's parts
+    /// are read, and again where the map is refined.
+    pub fn check_mask(&self) -> Result<()> {
+        match (self.refine, &self.mask) {
+            (Refine::Mask, None) => Err(Error::bad_parameter(NEEDS_MASK)),
+            (Refine::Guided | Refine::None, Some(_)) => {
+                Err(Error::bad_parameter("a mask applies only with refine=mask"))
+            }
+            _ => Ok(()),
+        }
     }
 }
 
@@ -230,6 +277,9 @@ pub struct DepthInfo {
     pub enhance: Method,
     /// Refinement applied.
     pub refine: Refine,
+    /// `refine=mask` with a mask of another size: the mask's own size (it was resized to the
+    /// model's native resolution, `X-Mask-Resized-From`).
+    pub mask_resized_from: Option<[u32; 2]>,
 }
 
 impl DepthInfo {
@@ -446,6 +496,23 @@ impl Services {
         Ok((value, waited))
     }
 
+    /// Decode a `refine=mask` guide on the CPU pool under the service's limits (415/422 for
+    /// a file that is not an 8-bit mask, see [`codec::decode_guide_mask`]).
+    pub async fn decode_guide_mask(&self, bytes: Bytes) -> Result<Arc<image::GrayImage>> {
+        let limits = self.limits;
+        let (mask, _) = self
+            .on_cpu(move || {
+                codec::decode_guide_mask(&bytes, &limits)
+                    .map(Arc::new)
+                    .map_err(|e| {
+                        let e = Error::from(e);
+                        Error::new(e.kind, format!("mask: {}", e.detail))
+                    })
+            })
+            .await?;
+        Ok(mask)
+    }
+
     /// Decode image bytes on the CPU pool under the configured limits.
     pub async fn decode(&self, bytes: Bytes) -> Result<(RgbImage, Timings)> {
         let limits = self.limits;
@@ -548,6 +615,7 @@ impl Services {
     /// Decode image bytes and predict their depth.
     pub async fn predict(&self, bytes: Bytes, opts: &DepthOptions) -> Result<Prediction> {
         opts.validate()?;
+        opts.check_mask()?;
         let model = self.resolve_model(opts)?;
         let (img, decoded) = self.decode(bytes).await?;
         let mut p = self.predict_resolved(Arc::new(img), opts, model).await?;
@@ -564,6 +632,7 @@ impl Services {
         opts: &DepthOptions,
     ) -> Result<Prediction> {
         opts.validate()?;
+        opts.check_mask()?;
         let model = self.resolve_model(opts)?;
         self.predict_resolved(img, opts, model).await
     }
@@ -576,6 +645,7 @@ impl Services {
         format: DepthFormat,
     ) -> Result<DepthResponse> {
         opts.validate()?;
+        opts.check_mask()?;
         if let Model::Prior = self.resolve_model(opts)? {
             return self.depth_native(bytes, opts, format).await;
         }
@@ -704,7 +774,7 @@ impl Services {
                 // The guide: I of the image the model saw, at the model's output resolution.
                 let guide = match refine {
                     Refine::Guided => Some(resize_map(&input.luma(), out_w, out_h)?),
-                    Refine::None => None,
+                    Refine::None | Refine::Mask => None,
                 };
                 Ok((input.data, guide, enhance, t.elapsed()))
             })
@@ -729,12 +799,15 @@ impl Services {
             .on_cpu(move || {
                 let t = Instant::now();
                 let raw = DepthMap::new(out_w, out_h, inference.output);
-                let map = match guide {
-                    Some(guide) => guided_filter(&guide, &raw, opts.guided)?,
-                    None => raw,
+                let (map, mask_from) = match (opts.refine, guide) {
+                    (Refine::Guided, Some(guide)) => {
+                        (guided_filter(&guide, &raw, opts.guided)?, None)
+                    }
+                    (Refine::Mask, _) => mask_refine(&raw, &opts)?,
+                    _ => (raw, None),
                 };
                 let map = to_output_size(map, opts.size, input_size)?;
-                let info = describe(
+                let mut info = describe(
                     &map,
                     name,
                     convention,
@@ -743,6 +816,7 @@ impl Services {
                     (out_w, out_h),
                     &opts,
                 )?;
+                info.mask_resized_from = mask_from;
                 Ok((map, info, t.elapsed()))
             })
             .await?;
@@ -786,6 +860,7 @@ pub(crate) fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Predic
     timings.enhance = t.elapsed();
 
     let t = Instant::now();
+    let mut mask_from = None;
     let (map, infer) = match opts.refine {
         Refine::Guided => {
             // One pass gives the prior and its guide; the pass counts as the model.
@@ -797,12 +872,19 @@ pub(crate) fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Predic
             let raw = prior::prior(seen);
             (raw, t.elapsed())
         }
+        Refine::Mask => {
+            let raw = prior::prior(seen);
+            let infer = t.elapsed();
+            let (map, from) = mask_refine(&raw, opts)?;
+            mask_from = from;
+            (map, infer)
+        }
     };
     timings.infer = infer;
     timings.postprocess = t.elapsed() - infer;
 
     let size = (img.width(), img.height());
-    let info = describe(
+    let mut info = describe(
         &map,
         PRIOR.to_string(),
         Convention::InverseRelative,
@@ -811,7 +893,33 @@ pub(crate) fn native_prior(img: &RgbImage, opts: &DepthOptions) -> Result<Predic
         size,
         opts,
     )?;
+    info.mask_resized_from = mask_from;
     Ok(Prediction { map, info, timings })
+}
+
+/// `refine=mask` on a map at its native resolution: the mask, resized to the map by
+/// `image`'s triangle (bilinear, area-averaging when shrinking) filter when the sizes differ,
+/// guides the authors' filter. Returns the mask's own size when it was resized.
+fn mask_refine(raw: &DepthMap, opts: &DepthOptions) -> Result<(DepthMap, Option<[u32; 2]>)> {
+    let mask = opts
+        .mask
+        .as_deref()
+        .ok_or_else(|| Error::bad_parameter(NEEDS_MASK))?;
+    let (w, h) = (raw.width, raw.height);
+    let resized;
+    let (guide, from) = if mask.dimensions() == (w, h) {
+        (mask, None)
+    } else {
+        resized = image::imageops::resize(mask, w, h, image::imageops::FilterType::Triangle);
+        (&resized, Some([mask.width(), mask.height()]))
+    };
+    let map = crate::depth::mask_guided::mask_guided_filter(
+        guide.as_raw(),
+        raw,
+        opts.guided.radius,
+        opts.guided.eps,
+    )?;
+    Ok((map, from))
 }
 
 /// Bring `map` (at the model's native size) to the requested output size.
@@ -849,6 +957,7 @@ fn describe(
         model_height: native.1,
         enhance: opts.enhance.method,
         refine: opts.refine,
+        mask_resized_from: None,
     })
 }
 
@@ -996,6 +1105,7 @@ impl Services {
         format: DepthFormat,
     ) -> Result<(DepthResponse, PointsReport)> {
         opts.validate()?;
+        opts.check_mask()?;
         self.resolve_model(opts)?;
         let (img, decoded) = self.decode(bytes).await?;
         let (p, report) = self

@@ -60,7 +60,7 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
     }
     let intra = args.model.intra_threads.unwrap_or(1).max(1);
     let (services, model) = args.model.services(1)?;
-    let opts = args.model.options(model.clone());
+    let opts = args.model.options(model.clone())?;
     opts.validate()?;
     let bytes: bytes::Bytes = std::fs::read(&args.image)
         .with_context(|| format!("reading {}", args.image.display()))?

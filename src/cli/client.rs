@@ -134,7 +134,7 @@ pub struct DepthFlags {
     /// Gaussian σ of the enhancement's unsharp step.
     #[arg(long, allow_negative_numbers = true)]
     pub sigma: Option<f32>,
-    /// guided or none.
+    /// guided, none or mask (with --masks DIR).
     #[arg(long)]
     pub refine: Option<String>,
     #[arg(long)]
@@ -161,6 +161,10 @@ pub struct DepthCmd {
     /// scale, size, timings).
     #[arg(long)]
     pub sidecar: bool,
+    /// --refine mask: the folder of guide masks, paired with the inputs by stem (`S.png` or
+    /// `S_mask.png`); each goes as the `mask` part.
+    #[arg(long)]
+    pub masks: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -195,6 +199,16 @@ pub struct EvaluateCmd {
     pub gt_scale: Option<f64>,
     #[arg(long)]
     pub pred_scale: Option<f64>,
+    /// Refinement of the predicted maps: guided, none or mask (with --masks DIR).
+    #[arg(long)]
+    pub refine: Option<String>,
+    #[arg(long)]
+    pub gf_radius: Option<u32>,
+    #[arg(long, allow_negative_numbers = true)]
+    pub gf_eps: Option<f32>,
+    /// --refine mask: the folder of guide masks, paired by stem; each goes as `refine_mask`.
+    #[arg(long)]
+    pub masks: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -657,8 +671,47 @@ fn sidecar_of(out: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// The guide masks of `--refine mask`: the folder's file names, checked against the refinement
+/// asked for (a usage error either way round).
+fn mask_names(
+    refine: Option<&str>,
+    masks: Option<&Path>,
+) -> Result<Option<(PathBuf, Vec<String>)>, Fail> {
+    match (refine == Some("mask"), masks) {
+        (false, None) => Ok(None),
+        (true, None) => Err(usage(
+            "--refine mask needs --masks DIR (the guide masks, paired by stem)",
+        )),
+        (false, Some(_)) => Err(usage("--masks applies only with --refine mask")),
+        (true, Some(dir)) => {
+            let names = super::file_names(dir)
+                .map_err(|e| usage(format!("--masks {}: {e}", dir.display())))?;
+            Ok(Some((dir.to_path_buf(), names)))
+        }
+    }
+}
+
+/// The guide mask of one input, read.
+fn mask_of(
+    masks: &Option<(PathBuf, Vec<String>)>,
+    input: &Path,
+) -> Result<Option<Bytes>, JobError> {
+    let Some((dir, names)) = masks else {
+        return Ok(None);
+    };
+    let stem = input
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or_default();
+    let name = crate::eval::dataset::mask_for(stem, names).map_err(JobError::Local)?;
+    let bytes = std::fs::read(dir.join(&name))
+        .map_err(|e| JobError::Local(format!("cannot read mask {name}: {e}")))?;
+    Ok(Some(bytes.into()))
+}
+
 async fn depth(c: DepthCmd) -> Result<bool, Fail> {
     let q = depth_query(&c.depth, Some(c.format));
+    let masks = mask_names(q.refine.as_deref(), c.masks.as_deref())?;
     options_of(&q).map_err(|e| usage(problem_detail(e)))?;
     let format = depth_format(q.format.as_deref(), &Default::default())
         .map_err(|e| usage(problem_detail(e)))?;
@@ -669,8 +722,13 @@ async fn depth(c: DepthCmd) -> Result<bool, Fail> {
     let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
     let q = &q;
     let client_ref = &client;
+    let masks = &masks;
     Ok(run_batch(&client, jobs, skipped, c.batch.concurrency, |bytes, job| async move {
-        let out = client_ref.depth(bytes, q).await.map_err(JobError::Server)?;
+        let mask = mask_of(masks, &job.input.path)?;
+        let out = client_ref
+            .depth_with_mask(bytes, mask, q)
+            .await
+            .map_err(JobError::Server)?;
         if sidecar {
             // Before the output: an output on disk always has its sidecar.
             let meta = serde_json::json!({
@@ -712,8 +770,12 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
         compare: c.compare,
         gt_scale: c.gt_scale,
         pred_scale: c.pred_scale,
+        refine: c.refine.clone(),
+        gf_radius: c.gf_radius,
+        gf_eps: c.gf_eps,
         ..EvaluateQuery::default()
     };
+    let masks = mask_names(q.refine.as_deref(), c.masks.as_deref())?;
     let exts = if c.prediction {
         DEPTH_EXTENSIONS
     } else {
@@ -734,6 +796,7 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
     let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
     let (q, gt_dir, prediction, client_ref) = (&q, &c.gt, c.prediction, &client);
     let gt_of = &gt_of;
+    let masks = &masks;
     Ok(run_batch(
         &client,
         jobs,
@@ -763,6 +826,7 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
                 },
                 ground_truth: ground_truth.into(),
                 mask: None,
+                refine_mask: mask_of(masks, &job.input.path)?,
             };
             let v = client_ref
                 .evaluate(&req, q)

@@ -6,8 +6,8 @@
 //! (native), `prior-onnx` (the embedded ONNX prior) or a model folder / manifest file.
 //! With `--points FILE` (CSV `row,column,depth` or JSON) the map is metric (metres, SPEC §7).
 
+use super::UsageError;
 use crate::codec::DepthFormat;
-use crate::depth::guided::GuidedParams;
 use crate::depth::metric::PointsMethod;
 use crate::depth::points::Frame;
 use crate::engine::{Manifest, PoolConfig};
@@ -29,15 +29,21 @@ pub struct ModelArgs {
     /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
     #[arg(long, default_value = "fusion")]
     pub enhance: Method,
-    /// Refinement of the model's map: guided or none.
+    /// Refinement of the model's map: guided (the image's I channel as guide), none, or mask
+    /// (the UDepth authors' filter guided by --mask).
     #[arg(long, default_value = "guided")]
     pub refine: Refine,
-    /// Guided filter radius.
-    #[arg(long, default_value_t = 4)]
-    pub gf_radius: u32,
-    /// Guided filter regulariser (> 0).
-    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
-    pub gf_eps: f32,
+    /// The guide of --refine mask: an 8-bit salient-object mask of the frame (grey, or RGB
+    /// reduced to luma); another size is resized to the map.
+    #[arg(long, required_if_eq("refine", "mask"))]
+    pub mask: Option<PathBuf>,
+    /// Guided filter radius (default 4).
+    #[arg(long)]
+    pub gf_radius: Option<u32>,
+    /// Guided filter regulariser, > 0 (default 0.01 on the [0, 1] luma guide; 0.2 on the
+    /// 0-255 mask with --refine mask).
+    #[arg(long, allow_negative_numbers = true)]
+    pub gf_eps: Option<f32>,
     /// Output size: input (the image's) or model (the model's native output size).
     #[arg(long, default_value = "input")]
     pub size: OutputSize,
@@ -48,21 +54,27 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    /// The pipeline options these flags ask for (the model is resolved separately).
-    pub fn options(&self, model: String) -> DepthOptions {
-        DepthOptions {
+    /// The pipeline options these flags ask for (the model is resolved separately), with the
+    /// mask read and decoded. A mask without `--refine mask` is a usage error (exit 2).
+    pub fn options(&self, model: String) -> anyhow::Result<DepthOptions> {
+        let mask = match &self.mask {
+            None => None,
+            Some(_) if self.refine != Refine::Mask => {
+                return Err(UsageError("--mask applies only with --refine mask".into()).into());
+            }
+            Some(path) => Some(std::sync::Arc::new(read_guide_mask(path)?)),
+        };
+        Ok(DepthOptions {
             model: Some(model),
             enhance: EnhanceParams {
                 method: self.enhance,
                 ..EnhanceParams::default()
             },
             refine: self.refine,
-            guided: GuidedParams {
-                radius: self.gf_radius,
-                eps: self.gf_eps,
-            },
+            guided: self.refine.params(self.gf_radius, self.gf_eps),
             size: self.size,
-        }
+            mask,
+        })
     }
 
     /// Services that can run `--model` and the name to ask them for. One session with
@@ -98,6 +110,13 @@ impl ModelArgs {
         }
         Ok((services, model))
     }
+}
+
+/// Read and decode a `refine=mask` guide file under the default decode limits.
+pub fn read_guide_mask(path: &Path) -> anyhow::Result<image::GrayImage> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading mask {}", path.display()))?;
+    crate::codec::decode_guide_mask(&bytes, &crate::codec::DecodeLimits::default())
+        .with_context(|| format!("mask {}", path.display()))
 }
 
 /// Range points for a metric map (shared by `depth` and `bench depth`).
@@ -200,7 +219,7 @@ pub fn run(args: DepthArgs) -> anyhow::Result<()> {
     let format = output_format(args.format, &args.output)?;
     let cores = crate::config::available_cores();
     let (services, model) = args.model.services(cores)?;
-    let opts = args.model.options(model);
+    let opts = args.model.options(model)?;
     opts.validate()?;
 
     let points = args.points.load()?;

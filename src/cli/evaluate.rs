@@ -91,9 +91,23 @@ pub struct EvaluateArgs {
     #[arg(long, value_delimiter = ',', value_parser = parse_method)]
     pub compare: Vec<Method>,
 
-    /// Refinement of the predicted maps in dataset mode (as `/depth`'s `refine`).
+    /// Refinement of the predicted maps in dataset mode (as `/depth`'s `refine`): guided,
+    /// none, or mask (with --masks DIR).
     #[arg(long, default_value = "guided", value_parser = parse_refine)]
     pub refine: Refine,
+
+    /// Dataset mode with --refine mask: the folder of guide masks (for image stem S: `S.png`
+    /// or `S_mask.png`, any image type), e.g. USOD10K's `masks/`. Not the validity --mask.
+    #[arg(long, requires = "images", required_if_eq("refine", "mask"))]
+    pub masks: Option<PathBuf>,
+
+    /// Guided-filter radius of the refinement in dataset mode (default 4).
+    #[arg(long, requires = "images")]
+    pub gf_radius: Option<u32>,
+
+    /// Guided-filter eps in dataset mode (default 0.01; 0.2 with --refine mask).
+    #[arg(long, requires = "images", allow_negative_numbers = true)]
+    pub gf_eps: Option<f32>,
 
     /// Dataset-mode output.
     #[arg(long, value_enum)]
@@ -184,6 +198,13 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             let out = evaluate_pair(pred, &args, &opts)?;
             println!("{}", serde_json::to_string_pretty(&out)?);
             Ok(())
+        }
+        (None, Some(_)) if args.points.is_some() && args.refine == Refine::Mask => {
+            Err(super::UsageError(
+                "--refine mask is not available with --points; score the masked maps without points"
+                    .into(),
+            )
+            .into())
         }
         (None, Some(images)) if args.points.is_some() => run_points_dataset(images, &args, &opts),
         (None, Some(images)) => run_dataset(images, &args, &opts),
@@ -313,6 +334,12 @@ fn services_for(model: Option<&str>, workers: usize) -> anyhow::Result<(Services
     }
 }
 
+/// A dataset frame and its `refine=mask` guide.
+struct Framed {
+    image: Arc<RgbImage>,
+    guide: Option<Arc<image::GrayImage>>,
+}
+
 fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow::Result<()> {
     let methods: Vec<Method> = if args.compare.is_empty() {
         DEFAULT_METHODS.to_vec()
@@ -356,7 +383,15 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
     let handle = runtime.handle().clone();
     let limits = *services.limits();
 
-    let load = |p: &Pair| -> Result<Sample<Arc<RgbImage>>, String> {
+    let mask_names = match (&args.masks, args.refine) {
+        (Some(dir), Refine::Mask) => Some(super::list(dir)?),
+        (Some(_), _) => {
+            return Err(super::UsageError("--masks applies only with --refine mask".into()).into());
+        }
+        (None, _) => None,
+    };
+    let guided = args.refine.params(args.gf_radius, args.gf_eps);
+    let load = |p: &Pair| -> Result<Sample<Framed>, String> {
         let read = |dir: &Path, name: &str| {
             std::fs::read(dir.join(name)).map_err(|e| format!("cannot read {name}: {e}"))
         };
@@ -365,13 +400,25 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
         let gt = codec::read_depth(&read(&args.gt, &p.gt)?, &gt_options(args), &limits)
             .map_err(|e| format!("ground truth {}: {e}", p.gt))?
             .map;
+        let guide = match (&args.masks, &mask_names) {
+            (Some(dir), Some(names)) => {
+                let name = dataset::mask_for(&p.stem, names)?;
+                let m = codec::decode_guide_mask(&read(dir, &name)?, &limits)
+                    .map_err(|e| format!("mask {name}: {e}"))?;
+                Some(Arc::new(m))
+            }
+            _ => None,
+        };
         Ok(Sample {
-            image: Arc::new(img),
+            image: Framed {
+                image: Arc::new(img),
+                guide,
+            },
             gt,
             mask: None,
         })
     };
-    let predict = |img: &Arc<RgbImage>, method: Method| -> Result<Prediction, String> {
+    let predict = |f: &Framed, method: Method| -> Result<Prediction, String> {
         let o = DepthOptions {
             model: Some(model.clone()),
             enhance: EnhanceParams {
@@ -379,10 +426,12 @@ fn run_dataset(images: &Path, args: &EvaluateArgs, opts: &EvalOptions) -> anyhow
                 ..EnhanceParams::default()
             },
             refine: args.refine,
+            guided,
+            mask: f.guide.clone(),
             ..DepthOptions::default()
         };
         let p = handle
-            .block_on(services.predict_image(img.clone(), &o))
+            .block_on(services.predict_image(f.image.clone(), &o))
             .map_err(|e| e.to_string())?;
         Ok(Prediction {
             map: p.map,

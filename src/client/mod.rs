@@ -186,7 +186,10 @@ pub enum EvaluateInput {
 pub struct EvaluateRequest {
     pub input: EvaluateInput,
     pub ground_truth: Bytes,
+    /// The ground truth's validity mask (`mask`).
     pub mask: Option<Bytes>,
+    /// The guide of `refine=mask` (`refine_mask`).
+    pub refine_mask: Option<Bytes>,
 }
 
 /// A client for one server. Cheap to clone; clones share the connection pool, the retry
@@ -358,11 +361,35 @@ impl Client {
 
     /// `POST /depth` with the image as the raw body.
     pub async fn depth(&self, image: Bytes, q: &DepthQuery) -> Result<Depth, ClientError> {
+        self.depth_with_mask(image, None, q).await
+    }
+
+    /// `POST /depth`; with a mask (for `refine=mask`) image and mask go as multipart parts
+    /// `image` and `mask`, without one the image is the raw body.
+    pub async fn depth_with_mask(
+        &self,
+        image: Bytes,
+        mask: Option<Bytes>,
+        q: &DepthQuery,
+    ) -> Result<Depth, ClientError> {
         let a = self
-            .post("/depth", &|rb| {
-                rb.query(q)
+            .post("/depth", &|rb| match &mask {
+                None => rb
+                    .query(q)
                     .header(reqwest::header::CONTENT_TYPE, "application/octet-stream")
-                    .body(image.clone())
+                    .body(image.clone()),
+                Some(m) => {
+                    let form = reqwest::multipart::Form::new()
+                        .part(
+                            "image",
+                            reqwest::multipart::Part::stream(image.clone()).file_name("image"),
+                        )
+                        .part(
+                            "mask",
+                            reqwest::multipart::Part::stream(m.clone()).file_name("mask"),
+                        );
+                    rb.query(q).multipart(form)
+                }
             })
             .await?;
         let headers = DepthHeaders::read(&a.headers).map_err(|detail| ClientError::Protocol {
@@ -396,6 +423,9 @@ impl Client {
                 };
                 if let Some(m) = &req.mask {
                     form = form.part("mask", part(m, "mask"));
+                }
+                if let Some(m) = &req.refine_mask {
+                    form = form.part("refine_mask", part(m, "refine_mask"));
                 }
                 rb.query(q).multipart(form)
             })

@@ -207,7 +207,7 @@ fn riff_declared_len(bytes: &[u8]) -> Option<usize> {
 }
 
 /// How to read one sample of a native buffer as a number.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq, Eq)]
 enum Sample {
     U8,
     U16,
@@ -366,6 +366,53 @@ pub(crate) fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, C
         height,
         valid: gray.into_raw().into_iter().map(|v| v != 0).collect(),
     })
+}
+
+/// Read a guide mask for `refine=mask` (PNG/JPEG/TIFF/WebP): 8-bit grey as it is; 8-bit RGB
+/// reduced to luma with BT.601 weights, rounded (`cv2.imread(…, IMREAD_GRAYSCALE)`'s
+/// reduction, so a mask saved in colour gives the values the authors' code would read);
+/// alpha is ignored. 16-bit and float masks are refused (422): their scale to 0–255 would be
+/// a guess, and the filter's `eps` is on that scale.
+pub(crate) fn decode_guide_mask(
+    bytes: &[u8],
+    limits: &DecodeLimits,
+) -> Result<GrayImage, CodecError> {
+    let n = decode_native(
+        bytes,
+        limits,
+        IMAGE_KINDS,
+        "a PNG/JPEG/TIFF/WebP mask image",
+        1,
+    )?;
+    let what = format!("{} mask", n.format.name());
+    let (channels, kind) = layout(n.color, &what)?;
+    if kind != Sample::U8 {
+        return Err(CodecError::Unusable(format!(
+            "{what} has {}-bit samples; refine=mask needs an 8-bit grey (or RGB) mask with \
+             values 0-255",
+            kind.size() * 8
+        )));
+    }
+    let luma: Vec<u8> = if channels <= 2 {
+        n.buf.chunks_exact(channels).map(|px| px[0]).collect()
+    } else {
+        n.buf
+            .chunks_exact(channels)
+            .map(|px| {
+                // 0.299, 0.587, 0.114 in 14-bit fixed point, rounded (as OpenCV does).
+                let y = 4899 * u32::from(px[0]) + 9617 * u32::from(px[1]) + 1868 * u32::from(px[2]);
+                ((y + (1 << 13)) >> 14) as u8
+            })
+            .collect()
+    };
+    let mut gray = GrayImage::from_raw(n.width, n.height, luma)
+        .ok_or_else(|| CodecError::Unsupported(format!("{what}: decoder returned short data")))?;
+    if n.orientation != Orientation::NoTransforms {
+        let mut d = DynamicImage::ImageLuma8(gray);
+        d.apply_orientation(n.orientation);
+        gray = d.into_luma8();
+    }
+    Ok(gray)
 }
 
 #[cfg(test)]

@@ -419,6 +419,15 @@ pub fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, CodecErr
     decode::decode_mask(bytes, limits)
 }
 
+/// Read the guide of `refine=mask`: an 8-bit grey mask as its values 0–255, an 8-bit RGB one
+/// reduced to BT.601 luma; 16-bit and float masks are a 422 (see the decoder's docs).
+pub fn decode_guide_mask(
+    bytes: &[u8],
+    limits: &DecodeLimits,
+) -> Result<image::GrayImage, CodecError> {
+    decode::decode_guide_mask(bytes, limits)
+}
+
 /// Read a whole file, refusing one larger than the allocation limit before reading it.
 fn read_file(path: &Path, limits: &DecodeLimits) -> Result<Vec<u8>, CodecError> {
     let io = |e: std::io::Error| CodecError::Io(format!("cannot read {}: {e}", path.display()));

@@ -6,14 +6,16 @@
 //! - every box mean is OpenCV's normalised `boxFilter` with `BORDER_REFLECT` (`fedcba|abcdef`,
 //!   the edge sample repeated), not the shrinking windows of [`super::guided`].
 //!
-//! Checked against `cv2.ximgproc.guidedFilter` (opencv-contrib-python-headless 4.x) on random
+//! Checked against `cv2.ximgproc.guidedFilter` (opencv-contrib-python-headless 5.1) on random
 //! 31×23 maps and masks, radius 4, eps 0.2: a numpy reimplementation with these two rules
 //! agreed to 0.0027 on the 0–255 scale (float32 rounding); with `BORDER_REFLECT_101`,
 //! replicated borders or a guide scaled to [0, 1] it was off by 15–39. This function against
-//! `cv2.ximgproc.guidedFilter(mask, 255·d/max(d), 4, 0.2)·max(d)/255` on the prior's map of a
-//! USOD10K sample with its mask (640×480): at most 3.6e-5 of the map's range apart. The
-//! surfaces (`refine=mask` and its `mask` part) are not wired yet: this is the pure function
-//! they will call.
+//! `cv2.ximgproc.guidedFilter(mask, 255·d/max(d), 4, 0.2)·max(d)/255` on the prior's maps of
+//! the 11 shared USOD10K samples with their masks (640×480, `tools/mask_refine_check.py`): at
+//! most 6.4e-5 of the map's range apart (6.5e-5 after `fusion`). The per-pixel arithmetic is f32 in
+//! cv2's order (sums in f64, as OpenCV's `boxFilter`), because the reference itself is f32:
+//! exact arithmetic is up to 1.8e-4 of the range away from it. The surfaces are `refine=mask`
+//! on `/depth` and `/evaluate`, and `--refine mask` on the CLI ([`crate::pipeline::Refine`]).
 
 use super::{DepthError, DepthMap};
 
@@ -30,34 +32,47 @@ fn reflect(i: isize, n: usize) -> usize {
     (if m < n { m } else { period - 1 - m }) as usize
 }
 
-/// Normalised `(2r+1)²` box mean with `BORDER_REFLECT`, separable, O(1) per sample.
-fn box_mean_reflect(src: &[f64], w: usize, h: usize, r: usize) -> Vec<f64> {
-    let win = (2 * r + 1) as f64;
+/// Normalised `(2r+1)²` box mean with `BORDER_REFLECT`, separable, O(1) per sample. Sums are
+/// kept in f64 and each mean rounded to f32, as OpenCV's `boxFilter` does for float images
+/// (its sum type for `CV_32F` is `CV_64F`).
+fn box_mean_reflect(src: &[f32], w: usize, h: usize, r: usize) -> Vec<f32> {
+    let win = ((2 * r + 1) * (2 * r + 1)) as f64;
+    // Reflected source index of every padded position, once per axis.
+    let xs: Vec<usize> = (0..w + 2 * r)
+        .map(|k| reflect(k as isize - r as isize, w))
+        .collect();
+    let ys: Vec<usize> = (0..h + 2 * r)
+        .map(|k| reflect(k as isize - r as isize, h))
+        .collect();
+    // Horizontal running sums, row by row.
     let mut tmp = vec![0.0f64; w * h];
-    let mut padded = vec![0.0f64; w.max(h) + 2 * r];
     for y in 0..h {
         let row = &src[y * w..(y + 1) * w];
-        for (k, v) in padded[..w + 2 * r].iter_mut().enumerate() {
-            *v = row[reflect(k as isize - r as isize, w)];
-        }
-        let mut sum: f64 = padded[..2 * r + 1].iter().sum();
+        let out = &mut tmp[y * w..(y + 1) * w];
+        let mut sum: f64 = xs[..2 * r + 1].iter().map(|&i| f64::from(row[i])).sum();
         for x in 0..w {
-            tmp[y * w + x] = sum / win;
+            out[x] = sum;
             if x + 1 < w {
-                sum += padded[x + 2 * r + 1] - padded[x];
+                sum += f64::from(row[xs[x + 2 * r + 1]]) - f64::from(row[xs[x]]);
             }
         }
     }
-    let mut out = vec![0.0f64; w * h];
-    for x in 0..w {
-        for (k, v) in padded[..h + 2 * r].iter_mut().enumerate() {
-            *v = tmp[reflect(k as isize - r as isize, h) * w + x];
+    // Vertical running sums over whole rows (contiguous, so the adds vectorise).
+    let mut acc = vec![0.0f64; w];
+    for &yy in &ys[..2 * r + 1] {
+        for (a, v) in acc.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+            *a += v;
         }
-        let mut sum: f64 = padded[..2 * r + 1].iter().sum();
-        for y in 0..h {
-            out[y * w + x] = sum / win;
-            if y + 1 < h {
-                sum += padded[y + 2 * r + 1] - padded[y];
+    }
+    let mut out = vec![0.0f32; w * h];
+    for y in 0..h {
+        for (o, a) in out[y * w..(y + 1) * w].iter_mut().zip(&acc) {
+            *o = (a / win) as f32;
+        }
+        if y + 1 < h {
+            let (add, sub) = (ys[y + 2 * r + 1], ys[y]);
+            for x in 0..w {
+                acc[x] += tmp[add * w + x] - tmp[sub * w + x];
             }
         }
     }
@@ -99,36 +114,31 @@ pub fn mask_guided_filter(
     let Some(max) = max else {
         return Ok(depth.clone());
     };
-    let scale = 255.0 / f64::from(max);
-    let i: Vec<f64> = mask.iter().map(|&v| f64::from(v)).collect();
-    let p: Vec<f64> = depth
+    // Every per-pixel step in f32, in the order cv2.ximgproc.guidedFilter takes them: the
+    // reference the authors' published maps come from. Exact (f64) arithmetic differs from it
+    // by up to 1.8e-4 of the range on USOD10K frames, where a 255-valued mask makes
+    // `mean(I²) − mean(I)²` cancel; this way the difference is at most 6.7e-5.
+    let scale = 255.0 / max;
+    let i: Vec<f32> = mask.iter().map(|&v| f32::from(v)).collect();
+    let p: Vec<f32> = depth
         .data
         .iter()
-        .map(|&v| {
-            if v.is_finite() {
-                f64::from(v) * scale
-            } else {
-                0.0
-            }
-        })
+        .map(|&v| if v.is_finite() { v * scale } else { 0.0 })
         .collect();
     let r = radius as usize;
-    let ii: Vec<f64> = i.iter().map(|v| v * v).collect();
-    let ip: Vec<f64> = i.iter().zip(&p).map(|(a, b)| a * b).collect();
+    let ii: Vec<f32> = i.iter().map(|v| v * v).collect();
+    let ip: Vec<f32> = i.iter().zip(&p).map(|(a, b)| a * b).collect();
     let (mi, mp) = (box_mean_reflect(&i, w, h, r), box_mean_reflect(&p, w, h, r));
     let (mii, mip) = (
         box_mean_reflect(&ii, w, h, r),
         box_mean_reflect(&ip, w, h, r),
     );
-    let eps = f64::from(eps);
-    let a: Vec<f64> = (0..w * h)
+    let a: Vec<f32> = (0..w * h)
         .map(|k| (mip[k] - mi[k] * mp[k]) / (mii[k] - mi[k] * mi[k] + eps))
         .collect();
-    let b: Vec<f64> = (0..w * h).map(|k| mp[k] - a[k] * mi[k]).collect();
+    let b: Vec<f32> = (0..w * h).map(|k| mp[k] - a[k] * mi[k]).collect();
     let (ma, mb) = (box_mean_reflect(&a, w, h, r), box_mean_reflect(&b, w, h, r));
-    let data = (0..w * h)
-        .map(|k| ((ma[k] * i[k] + mb[k]) / scale) as f32)
-        .collect();
+    let data = (0..w * h).map(|k| (ma[k] * i[k] + mb[k]) / scale).collect();
     Ok(DepthMap::new(depth.width, depth.height, data))
 }
 
@@ -171,16 +181,18 @@ mod tests {
     fn running_box_equals_direct_summation_even_when_windows_outgrow_the_map() {
         let mut seed = 7;
         let (w, h) = (13, 9);
-        let src: Vec<f64> = (0..w * h).map(|_| lcg(&mut seed)).collect();
+        let src: Vec<f32> = (0..w * h).map(|_| lcg(&mut seed) as f32).collect();
+        let wide: Vec<f64> = src.iter().map(|&v| f64::from(v)).collect();
         for r in [0, 1, 4, 6, 20] {
             let a = box_mean_reflect(&src, w, h, r);
-            let b = naive_box(&src, w, h, r);
+            let b = naive_box(&wide, w, h, r);
+            // Only the final rounding to f32 separates them.
             let worst = a
                 .iter()
                 .zip(&b)
-                .map(|(x, y)| (x - y).abs())
+                .map(|(x, y)| (f64::from(*x) - y).abs())
                 .fold(0.0, f64::max);
-            assert!(worst < 1e-9, "r = {r}: {worst}");
+            assert!(worst < 1e-7, "r = {r}: {worst}");
         }
     }
 

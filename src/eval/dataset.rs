@@ -119,6 +119,34 @@ pub fn pair_by_stem(images: &[String], gts: &[String]) -> Pairing {
     out
 }
 
+/// The guide mask (`refine=mask`) of image stem `stem` among the file names of a masks
+/// folder: `S.<ext>` or `S_mask.<ext>` with an image extension (USOD10K ships `masks/S.png`
+/// beside `images/S.png`). None, or more than one, is an error naming them.
+pub fn mask_for(stem: &str, names: &[String]) -> Result<String, String> {
+    let found: Vec<&String> = names
+        .iter()
+        .filter(|n| {
+            split_ext(n).is_some_and(|(s, e)| {
+                IMAGE_EXTENSIONS.contains(&e.as_str())
+                    && (s == stem || s.strip_suffix("_mask") == Some(stem))
+            })
+        })
+        .collect();
+    match found.as_slice() {
+        [one] => Ok((*one).clone()),
+        [] => Err(format!(
+            "no mask for {stem} ({stem}.png or {stem}_mask.png, any image type)"
+        )),
+        many => Err(format!(
+            "ambiguous mask for {stem}: {}",
+            many.iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+    }
+}
+
 /// Pairing when images and ground truth share one folder: only files with a ground-truth
 /// suffix (`NNNN_depth.tif`, …) can be ground truth — a file cannot be its own — and those that
 /// pair with an image are not also treated as images.
@@ -271,5 +299,25 @@ where
         skipped,
         results,
         capped,
+    }
+}
+
+#[cfg(test)]
+mod mask_pairing_tests {
+    use super::mask_for;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn a_mask_pairs_by_stem_or_stem_mask() {
+        let n = names(&["00002.png", "00012_mask.jpg", "00022.txt", "000222.png"]);
+        assert_eq!(mask_for("00002", &n).unwrap(), "00002.png");
+        assert_eq!(mask_for("00012", &n).unwrap(), "00012_mask.jpg");
+        let e = mask_for("00022", &n).unwrap_err();
+        assert!(e.starts_with("no mask for 00022"), "{e}");
+        let e = mask_for("a", &names(&["a.png", "a_mask.png"])).unwrap_err();
+        assert_eq!(e, "ambiguous mask for a: a.png, a_mask.png");
     }
 }

@@ -37,13 +37,15 @@ pub struct DepthQuery {
     /// Gaussian σ of the enhancement's unsharp step (default 2.0; 0 ≤ σ ≤ 64).
     #[param(minimum = 0.0, maximum = 64.0)]
     pub sigma: Option<f32>,
-    /// Refinement: guided filter (default) or none.
+    /// Refinement: `guided` (default: guided filter with the image's I channel), `none`, or `mask` (the UDepth
+    /// authors' refinement: guided filter with the uploaded `mask` part as guide; see docs/depth.md).
     #[param(value_type = Option<Refine>)]
     pub refine: Option<String>,
     /// Guided-filter radius in pixels at the model's resolution (default 4; at most 1024).
     #[param(minimum = 0, maximum = 1024)]
     pub gf_radius: Option<u32>,
-    /// Guided-filter regularisation ε (default 0.01; finite, > 0).
+    /// Guided-filter regularisation ε (finite, > 0): default 0.01 with `refine=guided` (guide in [0, 1]), 0.2 with
+    /// `refine=mask` (guide in 0–255, the authors' value).
     #[param(exclusive_minimum = 0.0)]
     pub gf_eps: Option<f32>,
     /// Encoding; overrides `Accept` (default `png16`).
@@ -72,6 +74,11 @@ pub struct DepthForm {
     /// `[{"row": r, "column": c, "depth": d}]`, row/column in pixels of `points_frame`, depth in metres.
     #[schema(value_type = Option<String>, format = Binary)]
     points: Option<Vec<u8>>,
+    /// With `refine=mask` (and only then): the guide, an 8-bit salient-object mask of the frame (PNG/JPEG/TIFF/WebP;
+    /// grey as it is, RGB reduced to BT.601 luma; 16-bit or float is a 422). Another size is resized to the model's
+    /// native resolution (bilinear) and reported in `X-Mask-Resized-From`.
+    #[schema(value_type = Option<String>, format = Binary)]
+    mask: Option<Vec<u8>>,
 }
 
 /// Metric-depth methods (SPEC §7).
@@ -143,12 +150,7 @@ pub fn options_of(q: &DepthQuery) -> Result<DepthOptions, ApiError> {
     if let Some(r) = &q.refine {
         opts.refine = r.parse::<Refine>()?;
     }
-    if let Some(r) = q.gf_radius {
-        opts.guided.radius = r;
-    }
-    if let Some(e) = q.gf_eps {
-        opts.guided.eps = e;
-    }
+    opts.guided = opts.refine.params(q.gf_radius, q.gf_eps);
     if let Some(s) = &q.size {
         opts.size = s.parse::<OutputSize>()?;
     }
@@ -203,7 +205,10 @@ pub fn response_headers(out: &DepthResponse) -> HeaderMap {
         convention and range, and values are never flipped or rescaled silently. png16: `u16 = round(clamp(d / X-Depth-Scale, 0, 1)·65535)`. \
         With a `points` part (multipart `image` + `points`: CSV with the header `row,column,depth` or JSON `[{\"row\", \"column\", \"depth\"}]`, \
         depth in metres) the map is metric (metres, larger = farther; png16 at 0.001 m per count, `X-Depth-Scale` 65.535), made by `points_method`; \
-        points that are non-finite, non-positive or outside `points_frame` are dropped; too few usable points is a 422.",
+        points that are non-finite, non-positive or outside `points_frame` are dropped; too few usable points is a 422. \
+        With `refine=mask` (multipart `image` + `mask`) the map is refined the UDepth authors' way: \
+        `GF(mask, 255·d/max d, gf_radius, gf_eps)·max d/255` (cv2.ximgproc.guidedFilter semantics, defaults 4 and 0.2); \
+        no mask is a 400 naming `mask`, a mask that is not 8-bit a 422.",
     params(DepthQuery),
     request_body(
         description = "The image: raw bytes with an image Content-Type, or multipart/form-data with the field `image`",
@@ -235,6 +240,7 @@ pub fn response_headers(out: &DepthResponse) -> HeaderMap {
                 ("X-Points-Rejected" = u32, description = "With points: usable points rejected as outliers"),
                 ("X-Points-Dropped" = u32, description = "With points: points dropped before the method (non-finite, depth ≤ 0, outside the frame)"),
                 ("X-Points-Method" = String, description = "With points: the method used"),
+                ("X-Mask-Resized-From" = String, description = "`refine=mask` with a mask of another size than the model's native map: the mask's own `WIDTHxHEIGHT`"),
                 ("Server-Timing" = String, description = "Stage durations in ms: `decode;dur=…, enhance;dur=…, preprocess;dur=…, queue;dur=…, infer;dur=…, postprocess;dur=…, encode;dur=…`"),
                 ("Vary" = String, description = "`Accept`"),
             )
@@ -251,26 +257,45 @@ pub async fn depth(
     let format = depth_format(q.format.as_deref(), &headers)?;
     // Bad values are refused before the body is read.
     points_params(q.points_frame.as_deref(), q.points_method.as_deref())?;
-    let (bytes, points_bytes) = if media_type(&headers).as_deref() == Some("multipart/form-data") {
-        let mut parts = multipart_parts(req, &["image", "points"]).await?;
-        let points = parts.remove("points");
-        let image = parts.remove("image").ok_or_else(|| {
-            ApiError::bad_parameter(if points.is_some() {
-                "the multipart body has a 'points' part but no 'image' part"
-            } else {
-                "the multipart body has no field named 'image'"
-            })
-        })?;
-        (image, points)
-    } else {
-        (ImageUpload::from_request(req, &()).await?.0, None)
-    };
+    let (bytes, points_bytes, mask_bytes) =
+        if media_type(&headers).as_deref() == Some("multipart/form-data") {
+            let mut parts = multipart_parts(req, &["image", "points", "mask"]).await?;
+            let points = parts.remove("points");
+            let mask = parts.remove("mask");
+            let image = parts.remove("image").ok_or_else(|| {
+                ApiError::bad_parameter(if points.is_some() || mask.is_some() {
+                    "the multipart body has no 'image' part"
+                } else {
+                    "the multipart body has no field named 'image'"
+                })
+            })?;
+            (image, points, mask)
+        } else {
+            if opts.refine == Refine::Mask {
+                // Refused before the body is read: a raw image body cannot carry the mask.
+                return Err(ApiError::bad_parameter(format!(
+                    "{}; send multipart/form-data with parts 'image' and 'mask'",
+                    crate::pipeline::NEEDS_MASK
+                )));
+            }
+            (ImageUpload::from_request(req, &()).await?.0, None, None)
+        };
+    let mut opts = opts;
+    let services = state.services()?;
+    if mask_bytes.is_some() && opts.refine != Refine::Mask {
+        return Err(ApiError::bad_parameter(
+            "a 'mask' part applies only with refine=mask",
+        ));
+    }
+    if let Some(m) = mask_bytes {
+        opts.mask = Some(services.decode_guide_mask(m).await?);
+    }
+    opts.check_mask()?;
     let points = points_of(
         q.points_frame.as_deref(),
         q.points_method.as_deref(),
         points_bytes.as_deref(),
     )?;
-    let services = state.services()?;
     let (out, report) = match &points {
         Some(p) => {
             let (out, report) = services.depth_metric(bytes, &opts, p, format).await?;
@@ -282,6 +307,12 @@ pub async fn depth(
     let mut res = out.bytes.into_response();
     res.headers_mut().extend(headers);
     let h = res.headers_mut();
+    if let Some([w, h0]) = out.info.mask_resized_from {
+        h.insert(
+            "x-mask-resized-from",
+            HeaderValue::from_str(&format!("{w}x{h0}")).expect("digits and x"),
+        );
+    }
     if let Some(r) = report {
         h.insert("x-points-used", HeaderValue::from(r.used));
         h.insert("x-points-rejected", HeaderValue::from(r.rejected));

@@ -20,7 +20,7 @@ use crate::depth::{Convention, DepthMap};
 use crate::enhance::{EnhanceParams, Method};
 use crate::error::Error;
 use crate::eval::{self, Align, EvalOptions, Evaluation};
-use crate::pipeline::{DepthOptions, OutputSize};
+use crate::pipeline::{DepthOptions, OutputSize, Refine};
 
 /// Query of `POST /evaluate`.
 #[derive(Debug, Clone, Default, Deserialize, Serialize, utoipa::IntoParams)]
@@ -61,6 +61,16 @@ pub struct EvaluateQuery {
     /// Depth per count of an integer uploaded prediction; not needed for aquadepth's own png16 outputs, which state it
     /// (a value that contradicts the file's is a 422).
     pub pred_scale: Option<f64>,
+    /// With `image`: the refinement of the predicted map, as `/depth`'s `refine` (`guided` default, `none`, `mask` with a
+    /// `refine_mask` part).
+    #[param(value_type = Option<crate::pipeline::Refine>)]
+    pub refine: Option<String>,
+    /// With `image`: guided-filter radius (default 4).
+    #[param(minimum = 0, maximum = 1024)]
+    pub gf_radius: Option<u32>,
+    /// With `image`: guided-filter ε (default 0.01; 0.2 with `refine=mask`).
+    #[param(exclusive_minimum = 0.0)]
+    pub gf_eps: Option<f32>,
     /// With `image` and `points`: the frame `WIDTHxHEIGHT` of the points' coordinates (default: the image's pixels).
     #[param(pattern = "^[1-9][0-9]{0,3}[xX×][1-9][0-9]{0,3}$")]
     pub points_frame: Option<String>,
@@ -151,6 +161,21 @@ fn options_of(q: &EvaluateQuery) -> Result<(EvalOptions, Stated), ApiError> {
     Ok((o, stated))
 }
 
+/// `refine` with its guided-filter parameters checked (400 on a bad value).
+fn refine_of(q: &EvaluateQuery) -> Result<Refine, ApiError> {
+    let refine = match &q.refine {
+        Some(r) => r.parse::<Refine>()?,
+        None => Refine::default(),
+    };
+    let probe = DepthOptions {
+        refine,
+        guided: refine.params(q.gf_radius, q.gf_eps),
+        ..DepthOptions::default()
+    };
+    probe.validate()?;
+    Ok(refine)
+}
+
 pub(super) fn methods_of(list: &str) -> Result<Vec<Method>, ApiError> {
     let mut out = Vec::new();
     // ASCII whitespace only, so that the OpenAPI pattern of `compare` says exactly what passes.
@@ -180,6 +205,8 @@ struct Decoded {
     /// An uploaded prediction and its convention (stated, else the file's own, else metric).
     pred: Option<(DepthMap, Convention)>,
     image: Option<image::RgbImage>,
+    /// The guide of `refine=mask`.
+    refine_mask: Option<Arc<image::GrayImage>>,
 }
 
 fn decode_all(
@@ -224,11 +251,17 @@ fn decode_all(
         .map(|b| codec::decode_rgb8(b, &limits))
         .transpose()
         .map_err(labelled("image"))?;
+    let refine_mask = parts
+        .get("refine_mask")
+        .map(|b| codec::decode_guide_mask(b, &limits).map(Arc::new))
+        .transpose()
+        .map_err(labelled("refine_mask"))?;
     Ok(Decoded {
         gt,
         mask,
         pred,
         image,
+        refine_mask,
     })
 }
 
@@ -245,12 +278,14 @@ fn decode_all(
         Ground truth with no valid pixel, or a degenerate alignment fit, is a 422. \
         With `image` and `points` (as `/depth`), the service makes the metric map with `points_method` and scores it \
         in metres (`align=auto` is then `none`); the result adds `points` (used, rejected, dropped). \
+        With `image` and `refine=mask`, the part `refine_mask` is the guide of the authors' mask-guided filter (as `/depth`'s `mask`; \
+        the name `mask` is the ground truth's validity mask here). \
         With `kind=enhance` it scores enhancement instead: parts `image` and optional `reference` (same size, else 422); \
         each method of `compare` (or `enhance`; default `none`, the upload as it is) is applied and scored with PSNR and SSIM \
         against the reference (when sent), UIQM and UCIQE; the answer is an `EnhanceQuality` object.",
     params(EvaluateQuery),
     request_body(
-        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`, optional `points` (with `image`)",
+        description = "Parts `ground_truth`, `prediction` | `image`, optional `mask`, optional `points` (with `image`), `refine_mask` (with `image` and `refine=mask`)",
         content((super::openapi::EvaluateForm = "multipart/form-data"))
     ),
     responses(
@@ -289,7 +324,14 @@ pub async fn evaluate(
     super::depth::points_params(q.points_frame.as_deref(), q.points_method.as_deref())?;
     let mut parts = multipart_parts(
         req,
-        &["ground_truth", "prediction", "image", "mask", "points"],
+        &[
+            "ground_truth",
+            "prediction",
+            "image",
+            "mask",
+            "points",
+            "refine_mask",
+        ],
     )
     .await?;
     let points_bytes = parts.remove("points");
@@ -325,10 +367,27 @@ pub async fn evaluate(
             ));
         }
     };
-    if !from_image && (q.compare.is_some() || q.model.is_some() || q.enhance.is_some()) {
+    if !from_image
+        && (q.compare.is_some()
+            || q.model.is_some()
+            || q.enhance.is_some()
+            || q.refine.is_some()
+            || q.gf_radius.is_some()
+            || q.gf_eps.is_some())
+    {
         return Err(ApiError::bad_parameter(
-            "compare, model and enhance apply only with an 'image' part",
+            "compare, model, enhance, refine, gf_radius and gf_eps apply only with an 'image' part",
         ));
+    }
+    let refine = refine_of(&q)?;
+    match (refine, parts.contains_key("refine_mask")) {
+        (Refine::Mask, false) => return Err(ApiError::bad_parameter(crate::pipeline::NEEDS_MASK)),
+        (Refine::Guided | Refine::None, true) => {
+            return Err(ApiError::bad_parameter(
+                "a 'refine_mask' part applies only with refine=mask",
+            ));
+        }
+        _ => {}
     }
     let methods = match (&q.compare, &q.enhance) {
         (Some(list), _) => Some(methods_of(list)?),
@@ -347,6 +406,7 @@ pub async fn evaluate(
         mask,
         pred,
         image,
+        refine_mask,
     } = decoded;
     let gt = Arc::new(gt);
     let mask = Arc::new(mask);
@@ -382,7 +442,9 @@ pub async fn evaluate(
                 ..EnhanceParams::default()
             },
             size: OutputSize::Input,
-            ..DepthOptions::default()
+            refine,
+            guided: refine.params(q.gf_radius, q.gf_eps),
+            mask: refine_mask.clone(),
         };
         let (p, report) = match &points {
             Some(pts) => {

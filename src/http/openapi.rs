@@ -67,6 +67,9 @@ pub struct EvaluateImageForm {
     /// Range points (as `/depth`'s `points`); the metric map is then scored.
     #[schema(value_type = Option<String>, format = Binary)]
     points: Option<Vec<u8>>,
+    /// With `refine=mask`: the guide (as `/depth`'s `mask`: an 8-bit salient-object mask of the frame).
+    #[schema(value_type = Option<String>, format = Binary)]
+    refine_mask: Option<Vec<u8>>,
 }
 
 /// `kind=enhance`: score enhancement of an image.

@@ -79,7 +79,7 @@ pub struct StreamQuery {
     pub sigma: Option<f32>,
     /// enhance: compensate the blue channel too (default true).
     pub compensate_blue: Option<bool>,
-    /// depth: refinement (`guided` default, `none`).
+    /// depth: refinement (`guided` default, `none`; `mask` needs a mask per frame and is a 400 here).
     #[param(value_type = Option<crate::pipeline::Refine>)]
     pub refine: Option<String>,
     /// depth: guided-filter radius (default 4).
@@ -164,6 +164,12 @@ pub fn work_of(q: &StreamQuery, headers: &HeaderMap) -> Result<Work, ApiError> {
                 ..DepthQuery::default()
             };
             let opts = options_of(&dq)?;
+            if opts.refine == crate::pipeline::Refine::Mask {
+                return Err(ApiError::bad_parameter(
+                    "refine=mask is not available on /stream: its frames carry no 'mask' part \
+                     (use POST /depth with parts 'image' and 'mask')",
+                ));
+            }
             let format = depth_format(dq.format.as_deref(), headers)?;
             Ok(Work::Depth { opts, format })
         }

@@ -7,6 +7,7 @@ mod codec_fuzz;
 mod codec_image;
 mod codec_meta;
 mod depth_cli;
+mod depth_mask;
 mod depth_math;
 mod depth_onnx;
 mod depth_pipeline;

@@ -422,6 +422,45 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         assert_eq!(enhanced, json!([w, h]));
         screenshot(&browser, &dir, "3-seathru.png").await;
 
+        // refine=mask: the mask input appears with it, and the depth panel is made with it.
+        assert_eq!(
+            js(&browser, "return document.getElementById('mask-input').hidden;").await,
+            true
+        );
+        browser
+            .find(Locator::Css("#refine option[value='mask']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        assert_eq!(
+            js(&browser, "return document.getElementById('mask-input').hidden;").await,
+            false
+        );
+        let mask_path = dir.join("scene-mask.png");
+        image::GrayImage::from_fn(w, h, |x, _| image::Luma([if x < w / 2 { 0 } else { 255 }]))
+            .save(&mask_path)
+            .unwrap();
+        browser
+            .find(Locator::Id("mask-file"))
+            .await
+            .unwrap()
+            .send_keys(mask_path.to_str().unwrap())
+            .await
+            .unwrap();
+        js(&browser, "document.getElementById('img-depth').removeAttribute('src'); return 0;").await;
+        browser.find(Locator::Id("run")).await.unwrap().click().await.unwrap();
+        wait_until(
+            &browser,
+            "the depth panel refined with the mask",
+            "const i = document.getElementById('img-depth');
+             return i.getAttribute('src') && i.complete && i.naturalWidth > 0
+               && document.getElementById('error').hidden;",
+            Duration::from_secs(60),
+        )
+        .await;
+
         // Live: eight frames, offered as fast as possible at one worker. Frame 0 is large so
         // the worker is busy while the others arrive: some are dropped, the last answered.
         browser.find(Locator::Id("tab-live")).await.unwrap().click().await.unwrap();

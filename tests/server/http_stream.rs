@@ -375,6 +375,8 @@ async fn bad_parameters_refuse_the_handshake_with_a_problem() {
         ),
         ("?enhance=sharpen", "sharpen"),
         ("?colour=red", "colour"),
+        // No frame carries a mask part.
+        ("?refine=mask", "refine=mask is not available on /stream"),
     ] {
         let (status, body) = refused(ws_url(&s, query)).await;
         assert_eq!(status, 400, "{query}: {body}");

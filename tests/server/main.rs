@@ -10,6 +10,7 @@ mod http_console;
 mod http_errors;
 mod http_evaluate_files;
 mod http_load;
+mod http_mask;
 mod http_ops;
 mod http_points;
 mod http_quality;

@@ -213,11 +213,18 @@ async function runUpload() {
       ? rangeRequest(file, type, body)
       : [`/enhance?method=${encodeURIComponent(method)}&format=png`, { method: "POST", body, headers: { "Content-Type": type } }];
     const depthEnhance = seathru ? "fusion" : method;
-    const [enh, dep] = await Promise.all([
-      api(enhUrl, enhInit),
-      api(`/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(depthEnhance)}&refine=${encodeURIComponent(refine)}`,
-        { method: "POST", body, headers: { "Content-Type": type } }),
-    ]);
+    const depthUrl = `/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(depthEnhance)}&refine=${encodeURIComponent(refine)}`;
+    let depthInit = { method: "POST", body, headers: { "Content-Type": type } };
+    if (refine === "mask") {
+      // The authors' refinement: the mask goes beside the image as a multipart part.
+      const mask = $("mask-file").files[0];
+      if (!mask) throw new Error("refine=mask needs a mask file: pick one under the image.");
+      const form = new FormData();
+      form.append("image", file);
+      form.append("mask", mask);
+      depthInit = { method: "POST", body: form };
+    }
+    const [enh, dep] = await Promise.all([api(enhUrl, enhInit), api(depthUrl, depthInit)]);
     $("img-enhanced").src = setUrl("enhanced", await enh.blob());
     $("enh-method").textContent = `(${enh.headers.get("x-enhance-method")})`;
     const fit = fitSummary(enh.headers.get("x-restore-fit"));
@@ -273,7 +280,8 @@ function streamUrl(mode) {
     q.set("format", "colormap");
     q.set("model", $("model").value);
     q.set("enhance", method === "seathru" ? "fusion" : method);
-    q.set("refine", $("refine").value);
+    // Frames carry no mask part: a live stream refines with the image instead.
+    q.set("refine", $("refine").value === "mask" ? "guided" : $("refine").value);
   } else {
     q.set("method", method);
     q.set("format", "jpeg");
@@ -461,7 +469,12 @@ function init() {
   const showRange = () => { $("range-inputs").hidden = $("method").value !== "seathru"; };
   $("method").addEventListener("change", showRange);
   showRange();
-  $("image-file").addEventListener("change", () => { if ($("method").value !== "seathru") runUpload(); });
+  // Likewise the mask input is there only with refine=mask, and the mask comes second.
+  const showMask = () => { $("mask-input").hidden = $("refine").value !== "mask"; };
+  $("refine").addEventListener("change", showMask);
+  showMask();
+  const waits = () => $("method").value === "seathru" || $("refine").value === "mask";
+  $("image-file").addEventListener("change", () => { if (!waits()) runUpload(); });
   $("refresh").addEventListener("click", refreshStatus);
   $("live-start").addEventListener("click", startLive);
   $("live-stop").addEventListener("click", () => state.live && state.live.finish("stopped"));
