@@ -155,7 +155,8 @@ pub fn response_headers_with(
     tag = "inference",
     summary = "Enhance an underwater image",
     description = "Restores colour and contrast with the paper's pipeline (compensate → white balance → GHE | unsharp → fusion), \
-        stopping at `method`; `ancuti` is the full multi-scale fusion of Ancuti et al. 2018 (docs/enhancement.md says which method is best on which data). \
+        stopping at `method`; `ancuti` is the full multi-scale fusion of Ancuti et al. 2018. Without range, `whitebalance` is the safest choice \
+        (best on UIEB voted references, within 0.8 dB of `ancuti` on LSUI; docs/enhancement.md has both tables and why). \
         `seathru` restores colour physically from the range (SPEC §8): give exactly one of a multipart `depth` part (metric map), a `points` part (range points), \
         or `range_min` and `range_max` (metres, for the model's relative map, labelled approximate); without one it is a 422 naming them. The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
         `application/octet-stream`, `application/x-www-form-urlencoded` as curl sends it, or no `Content-Type`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \
