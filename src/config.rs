@@ -90,6 +90,36 @@ pub struct ServeConfig {
     /// Seconds that queued and running work gets to finish after SIGTERM/SIGINT.
     #[arg(long, env = "AQUADEPTH_SHUTDOWN_GRACE_S", default_value_t = 25)]
     pub shutdown_grace_s: u64,
+
+    /// Seconds a new connection has to deliver its first request head, and a kept-alive one
+    /// to complete a head once its first byte came; then 408 and close (docs/http.md, "Slow
+    /// and stalled clients").
+    #[arg(long, env = "AQUADEPTH_HEADER_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_timeout_s: f64,
+
+    /// Seconds a request body may go without a byte, and the allowance of its rate rule:
+    /// the body must be complete within `body_timeout_s + received / body_min_rate`.
+    #[arg(long, env = "AQUADEPTH_BODY_TIMEOUT_S", default_value_t = 20.0)]
+    pub body_timeout_s: f64,
+
+    /// Bytes per second a request body must average (after the allowance); a slower one is
+    /// answered 408 and its memory-budget reservation released.
+    #[arg(long, env = "AQUADEPTH_BODY_MIN_RATE", default_value_t = 32 * 1024)]
+    pub body_min_rate: u64,
+
+    /// Seconds a kept-alive connection may sit idle between requests before it is closed.
+    #[arg(long, env = "AQUADEPTH_IDLE_TIMEOUT_S", default_value_t = 60.0)]
+    pub idle_timeout_s: f64,
+
+    /// Seconds a response (or a /stream message) may wait for a client that reads nothing.
+    #[arg(long, env = "AQUADEPTH_SEND_TIMEOUT_S", default_value_t = 30.0)]
+    pub send_timeout_s: f64,
+
+    /// Most open connections (/stream included); a connection past it is answered 503 and
+    /// closed at once. Default: the open-file limit read at start-up, less headroom for
+    /// models, logs and the pools (see `http::conn::default_max_connections`).
+    #[arg(long, env = "AQUADEPTH_MAX_CONNECTIONS")]
+    pub max_connections: Option<usize>,
 }
 
 /// Number of cores this process may use.

@@ -62,6 +62,11 @@ pub async fn linger(State(state): State<AppState>, req: Request, next: Next) -> 
     let Some(rest) = rest.filter(|b| !b.is_end_stream()) else {
         return res;
     };
+    if res.extensions().get::<super::deadline::Stalled>().is_some() {
+        // A stalled body is the client's fault, not a race: waiting on it would hold the
+        // connection open for what the deadline just refused.
+        return res;
+    }
     if expects_continue && read == 0 {
         // The client waits for "100 Continue" before it sends the body; reading it now would
         // ask for it, so the body it was refused for would be uploaded only to be dropped.

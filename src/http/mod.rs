@@ -5,13 +5,14 @@
 //! the pipeline's pools, never on the reactor threads. Middleware, outermost first:
 //! lingering close (an unread request body is still read, so early answers reach the client)
 //! → request id + tracing span → request metrics → problem+json for every error → panic
-//! containment (500, the process stays up) → request time limit → API keys → body limit.
+//! containment (500, the process stays up) → request time limit → API keys → body limit, with
+//! the body deadline between the metrics and the problem layers. Connections are accepted and
+//! timed by [`conn`] (cap, header/idle/send deadlines), not by `axum::serve`.
 //!
 //! [`serve`] runs the router on a bound listener until a shutdown future resolves, then flips
 //! readiness to draining, lets in-flight requests finish within the grace period, and returns.
 
 use std::future::Future;
-use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use axum::Router;
@@ -26,7 +27,9 @@ use tower_http::timeout::TimeoutLayer;
 
 pub mod auth;
 pub mod budget;
+pub mod conn;
 pub mod console;
+pub mod deadline;
 pub mod depth;
 pub mod enhance;
 pub mod evaluate;
@@ -107,6 +110,8 @@ pub fn with_middleware(routes: Router<AppState>, state: AppState) -> Router {
         ))
         .layer(CatchPanicLayer::custom(layers::panic_response))
         .layer(from_fn(layers::problem_errors))
+        // a body that stops keeping up is answered 408 here, its work dropped (see `deadline`)
+        .layer(from_fn_with_state(state.clone(), deadline::body_deadline))
         .layer(from_fn(metrics::track))
         .layer(from_fn(layers::request_id))
         // outermost: whatever was answered before the body was read, the body is still read
@@ -138,12 +143,8 @@ pub async fn serve_router(
         tracing::info!("draining: /readyz answers 503, in-flight requests are finishing");
         let _ = began_tx.send(Instant::now());
     };
-    let server = axum::serve(
-        listener,
-        router.into_make_service_with_connect_info::<SocketAddr>(),
-    )
-    .with_graceful_shutdown(signal)
-    .into_future();
+    let limits = *state.conn_limits();
+    let server = conn::serve_connections(listener, router, limits, signal);
     // Upgraded `/stream` connections are not followed by axum's graceful shutdown: they close
     // themselves once draining starts (after their frame in work), and are waited for here.
     let streams_state = state.clone();

@@ -52,6 +52,8 @@ struct Inner {
     phase: AtomicU8,
     metrics: PrometheusHandle,
     budget: Arc<ByteBudget>,
+    /// Connection deadlines and cap (`http::conn`), fixed at start-up.
+    conn_limits: super::conn::Limits,
     started: Instant,
     /// Cancelled when draining starts: open `/stream` connections finish their frame in work
     /// and close (axum's graceful shutdown does not follow upgraded connections).
@@ -75,6 +77,7 @@ impl AppState {
             inner: Arc::new(Inner {
                 services: OnceLock::new(),
                 budget: ByteBudget::new(config.max_queued_bytes),
+                conn_limits: super::conn::Limits::of(&config),
                 config,
                 keys,
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
@@ -136,6 +139,11 @@ impl AppState {
 
     pub fn config(&self) -> &ServeConfig {
         &self.inner.config
+    }
+
+    /// The connection deadlines and cap.
+    pub fn conn_limits(&self) -> &super::conn::Limits {
+        &self.inner.conn_limits
     }
 
     /// The memory budget over admitted request bodies (`--max-queued-bytes`).

@@ -424,6 +424,13 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
     // this one, every one of which was replaced and will never be answered.
     let mut last_reply: Option<u64> = None;
     let mode = work.mode();
+    // Liveness: a ping every third of the idle timeout; a client heard from for none of it
+    // (no frame, no pong) has vanished, and its slot is freed.
+    let idle = state.conn_limits().idle_timeout;
+    let mut ping = tokio::time::interval(idle / 3);
+    ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    ping.tick().await;
+    let mut last_heard = std::time::Instant::now();
 
     loop {
         if in_work.is_none() {
@@ -451,7 +458,25 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
                     metrics::counter!(FRAMES_DROPPED).increment(1);
                 }
             }
+            _ = ping.tick() => {
+                if last_heard.elapsed() >= idle {
+                    metrics::counter!(super::conn::TIMEOUTS, "kind" => "stream").increment(1);
+                    let _ = socket
+                        .send(Message::Close(Some(CloseFrame {
+                            code: close_code::POLICY,
+                            reason: Utf8Bytes::from_static("no pong within the idle timeout"),
+                        })))
+                        .await;
+                    break;
+                }
+                if socket.send(Message::Ping(Bytes::from_static(b"aquadepth"))).await.is_err() {
+                    break;
+                }
+            }
             msg = socket.recv(), if !is_draining => {
+                if matches!(msg, Some(Ok(_))) {
+                    last_heard = std::time::Instant::now();
+                }
                 let frame = match msg {
                     Some(Ok(Message::Binary(b))) => receive(b, limit),
                     Some(Ok(Message::Text(_))) => Frame::Refused(Problem::from_kind(

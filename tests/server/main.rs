@@ -16,6 +16,7 @@ mod http_points;
 mod http_quality;
 mod http_seathru;
 mod http_shutdown;
+mod http_slow;
 mod http_stream;
 mod http_support;
 mod http_uploads;
