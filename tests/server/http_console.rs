@@ -267,6 +267,32 @@ async fn screenshot(browser: &Client, dir: &Path, name: &str) -> PathBuf {
     path
 }
 
+/// Standard base64 (what the page's `btoa` writes) to bytes.
+fn base64_decode(text: &str) -> Vec<u8> {
+    let value = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let mut out = Vec::new();
+    for chunk in text.as_bytes().chunks(4) {
+        let digits: Vec<u8> = chunk
+            .iter()
+            .filter(|&&c| c != b'=')
+            .map(|&c| value(c))
+            .collect();
+        let n = digits
+            .iter()
+            .fold(0u32, |acc, &d| (acc << 6) | u32::from(d))
+            << (6 * (4 - digits.len()));
+        out.extend_from_slice(&n.to_be_bytes()[1..digits.len()]);
+    }
+    out
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
     let kind = Browser::from_env();
@@ -347,7 +373,7 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         );
         let ticks = js(
             &browser,
-            "return ['cb-min', 'cb-max'].map((id) => Number(document.getElementById(id).textContent));",
+            "return ['cb-min', 'cb-max'].map((id) => parseFloat(document.getElementById(id).textContent));",
         )
         .await;
         let (lo, hi) = (ticks[0].as_f64().unwrap(), ticks[1].as_f64().unwrap());
@@ -366,20 +392,17 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         assert_eq!(stages, 7, "one row per Server-Timing stage");
         screenshot(&browser, &dir, "2-upload.png").await;
 
-        // seathru: the menu offers it (and ancuti); picking it shows the range inputs, and a
-        // depth map gives the restored frame with its fit summary.
-        let options = js(
-            &browser,
-            "return [...document.querySelectorAll('#method option')].map((o) => o.value);",
-        )
-        .await;
-        for m in ["ancuti", "seathru"] {
-            assert!(options.as_array().unwrap().contains(&json!(m)), "{options}");
+        // The menus are the server's own: the enums of its OpenAPI document, nothing else.
+        let doc: Value = s.client.get(s.url("/openapi.json")).send().await.unwrap().json().await.unwrap();
+        for (select, schema) in [("method", "Method"), ("refine", "Refine"), ("points-method", "PointsMethodName")] {
+            let options = js(
+                &browser,
+                &format!("return [...document.querySelectorAll('#{select} option')].map((o) => o.value);"),
+            )
+            .await;
+            assert_eq!(options, doc["components"]["schemas"][schema]["enum"], "{select}");
         }
-        assert_eq!(
-            js(&browser, "return document.getElementById('range-inputs').hidden;").await,
-            true
-        );
+        // seathru: a depth map gives the restored frame with its fit summary.
         browser
             .find(Locator::Css("#method option[value='seathru']"))
             .await
@@ -387,10 +410,6 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
             .click()
             .await
             .unwrap();
-        assert_eq!(
-            js(&browser, "return document.getElementById('range-inputs').hidden;").await,
-            false
-        );
         let depth_path = dir.join("scene-depth.npy");
         let depth: Vec<f32> = (0..h)
             .flat_map(|y| (0..w).map(move |x| scene_depth(x, y, w, h)))
@@ -461,6 +480,124 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         )
         .await;
 
+        screenshot(&browser, &dir, "4-mask.png").await;
+        browser
+            .find(Locator::Css("#refine option[value='guided']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+
+        // A TIFF (which browsers do not display): the original panel shows what the server
+        // decoded, with its size; ancuti is offered and works.
+        browser
+            .find(Locator::Css("#method option[value='ancuti']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        let tiff_path = dir.join("scene.tiff");
+        let mut tiff = std::io::Cursor::new(Vec::new());
+        scene(w, h).write_to(&mut tiff, image::ImageFormat::Tiff).unwrap();
+        std::fs::write(&tiff_path, tiff.into_inner()).unwrap();
+        js(&browser, "for (const id of ['img-original', 'img-depth']) document.getElementById(id).removeAttribute('src'); return 0;").await;
+        browser
+            .find(Locator::Id("image-file"))
+            .await
+            .unwrap()
+            .send_keys(tiff_path.to_str().unwrap())
+            .await
+            .unwrap();
+        wait_until(
+            &browser,
+            "the TIFF's original panel",
+            "const i = document.getElementById('img-original');
+             return i.getAttribute('src') && i.complete && i.naturalWidth > 0
+               && document.getElementById('orig-size').textContent !== ''
+               && document.getElementById('enh-method').textContent === '(ancuti)';",
+            Duration::from_secs(60),
+        )
+        .await;
+        let size = js(&browser, "return document.getElementById('orig-size').textContent").await;
+        assert_eq!(size, json!(format!("({w}×{h})")));
+
+        // Range points: the depth panel turns metric, says how many points it rests on and
+        // shows them as dots that can be hidden.
+        let points_path = dir.join("scene-points.csv");
+        let mut csv = String::from("row,column,depth\n");
+        let mut n_points = 0;
+        for y in (5..h).step_by(20) {
+            for x in (5..w).step_by(20) {
+                csv.push_str(&format!("{y},{x},{}\n", scene_depth(x, y, w, h)));
+                n_points += 1;
+            }
+        }
+        std::fs::write(&points_path, &csv).unwrap();
+        browser
+            .find(Locator::Id("range-points"))
+            .await
+            .unwrap()
+            .send_keys(points_path.to_str().unwrap())
+            .await
+            .unwrap();
+        browser.find(Locator::Id("run")).await.unwrap().click().await.unwrap();
+        wait_until(
+            &browser,
+            "the metric colour bar",
+            "return document.getElementById('cb-unit').textContent.includes('metres')
+               && !document.getElementById('points-info').hidden
+               && !document.getElementById('points-overlay').hidden;",
+            Duration::from_secs(60),
+        )
+        .await;
+        let info = js(&browser, "return document.getElementById('points-info').textContent").await;
+        assert!(info.as_str().unwrap().contains("points used"), "{info}");
+        let dots = js(&browser, "return Number(document.getElementById('points-overlay').dataset.points)").await;
+        assert_eq!(dots, json!(n_points));
+        let near = js(&browser, "return document.getElementById('cb-min').textContent").await;
+        assert!(near.as_str().unwrap().ends_with("m · near"), "{near}");
+        screenshot(&browser, &dir, "5-points.png").await;
+        browser.find(Locator::Id("points-toggle")).await.unwrap().click().await.unwrap();
+        assert_eq!(
+            js(&browser, "return document.getElementById('points-overlay').hidden").await,
+            true
+        );
+
+        // Downloads are the API's bytes: the depth map in npy and the enhanced PNG.
+        let prepared = |kind: &str| {
+            format!(
+                "const done = arguments[arguments.length - 1];
+                 window.aquadepthPrepare('{kind}').then(done, (e) => done({{ error: String(e) }}));"
+            )
+        };
+        let got = browser.execute_async(&prepared("depth-npy"), vec![]).await.unwrap();
+        assert_eq!(got["name"], "scene-depth.npy", "{got}");
+        let bytes = |v: &Value| base64_decode(v["base64"].as_str().expect("base64 bytes"));
+        let form = reqwest::multipart::Form::new()
+            .part("image", reqwest::multipart::Part::bytes(std::fs::read(&tiff_path).unwrap()))
+            .part("points", reqwest::multipart::Part::bytes(csv.into_bytes()));
+        let api = s
+            .client
+            .post(s.url("/depth?format=npy&model=prior&enhance=ancuti&refine=guided&points_method=robust"))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(api.status(), 200);
+        assert_eq!(bytes(&got), api.bytes().await.unwrap().to_vec(), "the npy download");
+        let got = browser.execute_async(&prepared("enhanced"), vec![]).await.unwrap();
+        let api = s
+            .client
+            .post(s.url("/enhance?method=ancuti&format=png"))
+            .header("content-type", "image/tiff")
+            .body(std::fs::read(&tiff_path).unwrap())
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(bytes(&got), api.bytes().await.unwrap().to_vec(), "the PNG download");
+
         // Live: eight frames, offered as fast as possible at one worker. Frame 0 is large so
         // the worker is busy while the others arrive: some are dropped, the last answered.
         browser.find(Locator::Id("tab-live")).await.unwrap().click().await.unwrap();
@@ -515,7 +652,9 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         )
         .await;
         assert_eq!(out, json!([320, 240]));
-        screenshot(&browser, &dir, "3-live.png").await;
+        let recorded = js(&browser, "return Number(document.getElementById('record-count').textContent)").await;
+        assert_eq!(recorded, json!(answered), "every answer is kept (under the last-N limit)");
+        screenshot(&browser, &dir, "6-live.png").await;
 
         let errors = page_errors(kind, &driver, &browser).await;
         assert!(errors.is_empty(), "page errors in {kind:?}: {errors:#?}");

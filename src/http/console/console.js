@@ -3,7 +3,7 @@
 "use strict";
 
 const $ = (id) => document.getElementById(id);
-const state = { key: sessionStorage.getItem("aquadepth-key") || "", urls: {}, live: null };
+const state = { key: sessionStorage.getItem("aquadepth-key") || "", urls: {}, live: null, menus: null, last: null, recorded: [] };
 
 // Matplotlib's inferno at eleven stops: the server's `format=colormap` uses the same map,
 // dark at the map's minimum and bright at its maximum.
@@ -88,6 +88,42 @@ async function refreshStatus() {
   }
 }
 
+// ---------------------------------------------------------------- menus from the server
+// Hints shown beside names the page knows; any other name the server offers appears plain.
+const HINTS = {
+  fusion: "the paper's",
+  whitebalance: "safest without range",
+  ancuti: "best on LSUI only",
+  seathru: "needs range",
+  guided: "default",
+  mask: "the UDepth authors', needs a mask",
+};
+
+function fillMenu(select, values, preferred) {
+  const current = select.value;
+  select.replaceChildren();
+  for (const v of values) {
+    select.add(new Option(HINTS[v] ? `${v} (${HINTS[v]})` : v, v, false, v === (values.includes(current) ? current : preferred)));
+  }
+  select.disabled = false;
+}
+
+// Methods, refinements and points methods are the enums of the server's own OpenAPI document,
+// so only values the server accepts can be sent.
+async function loadMenus() {
+  const res = await api("/openapi.json");
+  const schemas = ((await res.json()).components || {}).schemas || {};
+  const enumOf = (name) => (schemas[name] && schemas[name].enum) || [];
+  const methods = enumOf("Method"), refines = enumOf("Refine"), points = enumOf("PointsMethodName");
+  if (!methods.length || !refines.length) throw new Error("the server's OpenAPI document lists no methods");
+  fillMenu($("method"), methods, "fusion");
+  fillMenu($("refine"), refines, "guided");
+  fillMenu($("points-method"), points, points[0]);
+  state.menus = { methods, refines, points };
+  $("method").dispatchEvent(new Event("change"));
+  $("refine").dispatchEvent(new Event("change"));
+}
+
 // ---------------------------------------------------------------- upload mode
 function serverTiming(res) {
   const out = {};
@@ -111,11 +147,13 @@ function drawColorbar(min, max, convention) {
   INFERNO.forEach((c, i) => grad.addColorStop(i / (INFERNO.length - 1), c));
   ctx.fillStyle = grad;
   ctx.fillRect(0, 0, canvas.width, canvas.height);
-  $("cb-min").textContent = fmt(min);
-  $("cb-mid").textContent = fmt((min + max) / 2);
-  $("cb-max").textContent = fmt(max);
-  $("cb-unit").textContent = convention === "metric"
-    ? "depth in metres (m)"
+  const metric = convention === "metric";
+  // Metric maps grow with distance (dark = near); inverse-relative ones shrink (dark = far).
+  $("cb-min").textContent = metric ? `${fmt(min)} m · near` : `${fmt(min)} · far`;
+  $("cb-mid").textContent = metric ? `${fmt((min + max) / 2)} m` : fmt((min + max) / 2);
+  $("cb-max").textContent = metric ? `${fmt(max)} m · far` : `${fmt(max)} · near`;
+  $("cb-unit").textContent = metric
+    ? "depth in metres (m), from the range points"
     : "relative inverse depth, unitless (larger = nearer)";
   $("colorbar").hidden = false;
 }
@@ -195,62 +233,238 @@ function fitSummary(header) {
   }
 }
 
+// The /depth request of the current inputs, in `format`: multipart when points or a mask go
+// with the image, else the raw image.
+function depthRequest(file, type, body, format) {
+  const method = $("method").value;
+  const refine = $("refine").value;
+  const points = $("range-points").files[0];
+  const q = new URLSearchParams({
+    format,
+    model: $("model").value,
+    // seathru is not a pre-enhancement of the depth model: the depth panel then uses fusion.
+    enhance: method === "seathru" ? "fusion" : method,
+    refine,
+  });
+  const mask = refine === "mask" ? $("mask-file").files[0] : null;
+  if (refine === "mask" && !mask) throw new Error("refine=mask needs a mask file: pick one under the image.");
+  if (!points && !mask) return [`/depth?${q}`, { method: "POST", body, headers: { "Content-Type": type } }];
+  const form = new FormData();
+  form.append("image", file);
+  if (points) {
+    form.append("points", points);
+    q.set("points_method", $("points-method").value);
+    const frame = $("range-points-frame").value.trim();
+    if (frame) q.set("points_frame", frame);
+  }
+  if (mask) form.append("mask", mask);
+  return [`/depth?${q}`, { method: "POST", body: form }];
+}
+
+// Range points as [{row, column, depth}] from the CSV or JSON file the server was sent (for
+// the overlay only: the server's own parse is what the map rests on).
+async function readPoints(file) {
+  const text = await file.text();
+  try {
+    const v = JSON.parse(text);
+    if (Array.isArray(v)) return v.filter((p) => Number.isFinite(p.row) && Number.isFinite(p.column));
+  } catch (_) { /* CSV */ }
+  const lines = text.split(/\r?\n/).filter((l) => l.trim());
+  const head = lines.shift().split(",").map((h) => h.trim().toLowerCase());
+  const [r, c, d] = ["row", "column", "depth"].map((k) => head.indexOf(k));
+  return lines.map((l) => l.split(",")).map((f) => ({ row: Number(f[r]), column: Number(f[c]), depth: Number(f[d]) }))
+    .filter((p) => Number.isFinite(p.row) && Number.isFinite(p.column));
+}
+
+// Dots where the points are, over the depth map (scaled from `points_frame` to the map).
+async function drawPoints(file, img) {
+  const canvas = $("points-overlay");
+  if (!file) { canvas.hidden = true; $("points-toggle-box").hidden = true; return; }
+  const points = await readPoints(file);
+  const [fw, fh] = ($("range-points-frame").value.trim().match(/^(\d+)[xX×](\d+)$/) || []).slice(1).map(Number);
+  const w = img.naturalWidth, h = img.naturalHeight;
+  canvas.width = w;
+  canvas.height = h;
+  const ctx = canvas.getContext("2d");
+  ctx.clearRect(0, 0, w, h);
+  const sx = fw ? w / fw : 1, sy = fh ? h / fh : 1;
+  const radius = Math.max(2, Math.round(Math.min(w, h) / 160));
+  for (const p of points) {
+    ctx.beginPath();
+    ctx.arc((p.column + 0.5) * sx, (p.row + 0.5) * sy, radius, 0, 2 * Math.PI);
+    ctx.fillStyle = "#3cc0c8";
+    ctx.strokeStyle = "#002";
+    ctx.fill();
+    ctx.stroke();
+  }
+  canvas.dataset.points = String(points.length);
+  canvas.hidden = !$("points-toggle").checked;
+  $("points-toggle-box").hidden = false;
+}
+
+function loaded(img) {
+  return img.complete && img.naturalWidth ? Promise.resolve() : new Promise((resolve, reject) => {
+    img.onload = () => resolve();
+    img.onerror = () => reject(new Error("the browser could not show an answer"));
+  });
+}
+
 async function runUpload() {
   const file = $("image-file").files[0];
   if (!file) { showError("Pick or drop an image first."); return; }
+  if (!state.menus) { showError("The server's methods are not loaded yet (see the status line)."); return; }
   showError("");
   const method = $("method").value;
-  const model = $("model").value;
-  const refine = $("refine").value;
-  $("img-original").src = setUrl("original", file);
   const body = await file.arrayBuffer();
   const type = file.type || "application/octet-stream";
+  const raw = () => ({ method: "POST", body, headers: { "Content-Type": type } });
   $("run").disabled = true;
   try {
-    // seathru is not a pre-enhancement of the depth model: the depth panel then uses fusion.
     const seathru = method === "seathru";
     const [enhUrl, enhInit] = seathru
       ? rangeRequest(file, type, body)
-      : [`/enhance?method=${encodeURIComponent(method)}&format=png`, { method: "POST", body, headers: { "Content-Type": type } }];
-    const depthEnhance = seathru ? "fusion" : method;
-    const depthUrl = `/depth?format=colormap&model=${encodeURIComponent(model)}&enhance=${encodeURIComponent(depthEnhance)}&refine=${encodeURIComponent(refine)}`;
-    let depthInit = { method: "POST", body, headers: { "Content-Type": type } };
-    if (refine === "mask") {
-      // The authors' refinement: the mask goes beside the image as a multipart part.
-      const mask = $("mask-file").files[0];
-      if (!mask) throw new Error("refine=mask needs a mask file: pick one under the image.");
-      const form = new FormData();
-      form.append("image", file);
-      form.append("mask", mask);
-      depthInit = { method: "POST", body: form };
-    }
-    const [enh, dep] = await Promise.all([api(enhUrl, enhInit), api(depthUrl, depthInit)]);
-    $("img-enhanced").src = setUrl("enhanced", await enh.blob());
+      : [`/enhance?method=${encodeURIComponent(method)}&format=png`, raw()];
+    const [depUrl, depInit] = depthRequest(file, type, body, "colormap");
+    // The original as the server decoded it: browsers show no TIFF (nor always WebP).
+    const [orig, enh, dep] = await Promise.all([
+      api("/enhance?method=none&format=png", raw()),
+      api(enhUrl, enhInit),
+      api(depUrl, depInit),
+    ]);
+    const original = $("img-original");
+    original.src = setUrl("original", await orig.blob());
+    loaded(original).then(() => {
+      $("orig-size").textContent = `(${original.naturalWidth}×${original.naturalHeight})`;
+    });
+    const enhanced = await enh.blob();
+    $("img-enhanced").src = setUrl("enhanced", enhanced);
     $("enh-method").textContent = `(${enh.headers.get("x-enhance-method")})`;
     const fit = fitSummary(enh.headers.get("x-restore-fit"));
     $("restore-fit").textContent = fit;
     $("restore-fit").hidden = !fit;
-    $("img-depth").src = setUrl("depth", await dep.blob());
-    $("depth-model").textContent = `(${dep.headers.get("x-model")}, ${dep.headers.get("x-depth-convention")})`;
-    drawColorbar(Number(dep.headers.get("x-depth-min")), Number(dep.headers.get("x-depth-max")), dep.headers.get("x-depth-convention"));
+    const depthImg = $("img-depth");
+    depthImg.src = setUrl("depth", await dep.blob());
+    const convention = dep.headers.get("x-depth-convention");
+    $("depth-model").textContent = `(${dep.headers.get("x-model")}, ${convention})`;
+    drawColorbar(Number(dep.headers.get("x-depth-min")), Number(dep.headers.get("x-depth-max")), convention);
+    const used = dep.headers.get("x-points-used");
+    $("points-info").hidden = used === null;
+    if (used !== null) {
+      $("points-info").textContent = `${used} points used, ${dep.headers.get("x-points-rejected")} rejected as outliers, `
+        + `${dep.headers.get("x-points-dropped")} dropped (${dep.headers.get("x-points-method")})`;
+    }
+    await loaded(depthImg);
+    await drawPoints(used === null ? null : $("range-points").files[0], depthImg);
     timingTable(serverTiming(enh), serverTiming(dep));
+    state.last = { file, type, body, method: enh.headers.get("x-enhance-method"), enhanced, metrics: null };
+    $("downloads").hidden = false;
+    for (const b of document.querySelectorAll("[data-download^='metrics']")) b.disabled = true;
     const gt = $("gt-file").files[0];
     $("metrics").hidden = true;
     if (gt) {
       const form = new FormData();
       form.append("image", file);
       form.append("ground_truth", gt);
-      let q = `compare=none,ghe,unsharp,fusion&model=${encodeURIComponent(model)}`;
+      let q = `compare=none,ghe,unsharp,fusion&model=${encodeURIComponent($("model").value)}`;
       const scale = $("gt-scale").value.trim();
       if (scale) q += `&gt_scale=${encodeURIComponent(scale)}`;
       const ev = await api(`/evaluate?${q}`, { method: "POST", body: form });
-      metricsTable(await ev.json());
+      const result = await ev.json();
+      metricsTable(result);
+      state.last.metrics = result;
+      for (const b of document.querySelectorAll("[data-download^='metrics']")) b.disabled = false;
     }
   } catch (e) {
     showError(e.message);
   } finally {
     $("run").disabled = false;
   }
+}
+
+// ---------------------------------------------------------------- keeping the results
+function stemOf(name) {
+  return (name || "frame").replace(/\.[^.]*$/, "") || "frame";
+}
+
+// What a download button saves: the bytes the API answered (the enhanced frame as it came, the
+// depth map asked for again in that format), or the metrics as JSON/CSV.
+async function prepareDownload(kind) {
+  const last = state.last;
+  if (!last) throw new Error("Run an image first.");
+  const stem = stemOf(last.file.name);
+  if (kind === "enhanced") return { blob: last.enhanced, name: `${stem}-${last.method}.png` };
+  if (kind.startsWith("depth-")) {
+    const format = kind.slice(6);
+    const [url, init] = depthRequest(last.file, last.type, last.body, format);
+    const res = await api(url, init);
+    const ext = format === "png16" ? "png" : format;
+    return { blob: await res.blob(), name: `${stem}-depth.${ext}` };
+  }
+  if (!last.metrics) throw new Error("No metrics: give a ground-truth file and run again.");
+  if (kind === "metrics-json") {
+    return { blob: new Blob([JSON.stringify(last.metrics, null, 2)], { type: "application/json" }), name: `${stem}-metrics.json` };
+  }
+  const rows = [["method", "model", ...METRIC_KEYS].join(",")];
+  for (const r of last.metrics.results || [last.metrics]) {
+    rows.push([r.method, r.model, ...METRIC_KEYS.map((k) => r[k])].join(","));
+  }
+  return { blob: new Blob([rows.join("\n") + "\n"], { type: "text/csv" }), name: `${stem}-metrics.csv` };
+}
+
+function save(blob, name) {
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(blob);
+  a.download = name;
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 60000);
+}
+
+// For the browser test: the bytes a download button would save, base64-encoded.
+window.aquadepthPrepare = async (kind) => {
+  const { blob, name } = await prepareDownload(kind);
+  const bytes = new Uint8Array(await blob.arrayBuffer());
+  let bin = "";
+  for (let i = 0; i < bytes.length; i += 0x8000) bin += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+  return { name, base64: btoa(bin) };
+};
+
+// A ZIP (stored, no compression: the frames are PNG/JPEG already) of `files` [{name, bytes}].
+function zipStore(files) {
+  const table = new Uint32Array(256).map((_, n) => {
+    let c = n;
+    for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
+    return c >>> 0;
+  });
+  const crc32 = (b) => { let c = 0xffffffff; for (const x of b) c = table[(c ^ x) & 0xff] ^ (c >>> 8); return (c ^ 0xffffffff) >>> 0; };
+  const enc = new TextEncoder();
+  const parts = [], central = [];
+  let offset = 0;
+  for (const f of files) {
+    const name = enc.encode(f.name), crc = crc32(f.bytes), size = f.bytes.length;
+    const local = new DataView(new ArrayBuffer(30));
+    [[0, 0x04034b50, 4], [4, 20, 2], [14, crc, 4], [18, size, 4], [22, size, 4], [26, name.length, 2]]
+      .forEach(([at, v, n]) => (n === 4 ? local.setUint32(at, v, true) : local.setUint16(at, v, true)));
+    const dir = new DataView(new ArrayBuffer(46));
+    [[0, 0x02014b50, 4], [4, 20, 2], [6, 20, 2], [16, crc, 4], [20, size, 4], [24, size, 4], [28, name.length, 2], [42, offset, 4]]
+      .forEach(([at, v, n]) => (n === 4 ? dir.setUint32(at, v, true) : dir.setUint16(at, v, true)));
+    parts.push(local, name, f.bytes);
+    central.push(dir, name);
+    offset += 30 + name.length + size;
+  }
+  const size = central.reduce((n, p) => n + p.byteLength, 0);
+  const end = new DataView(new ArrayBuffer(22));
+  [[0, 0x06054b50, 4], [8, files.length, 2], [10, files.length, 2], [12, size, 4], [16, offset, 4]]
+    .forEach(([at, v, n]) => (n === 4 ? end.setUint32(at, v, true) : end.setUint16(at, v, true)));
+  return new Blob([...parts, ...central, end], { type: "application/zip" });
+}
+
+async function saveRecorded() {
+  const rec = state.recorded || [];
+  const files = [];
+  for (const r of rec) files.push({ name: `frame-${String(r.frame).padStart(6, "0")}.${r.ext}`, bytes: new Uint8Array(await r.blob.arrayBuffer()) });
+  save(zipStore(files), "aquadepth-live.zip");
 }
 
 function setupDrop() {
@@ -345,6 +559,9 @@ function startLive() {
     answerTimes: [], pendingMeta: null, timer: null, total: source.kind === "frames" ? source.frames.length : Infinity,
     lastAnswered: -1, finished: false };
   state.live = l;
+  state.recorded = [];
+  $("record-count").textContent = "0";
+  $("record-save").disabled = true;
   const ws = new WebSocket(streamUrl(mode));
   ws.binaryType = "blob";
   l.ws = ws;
@@ -403,6 +620,12 @@ function startLive() {
     l.answerTimes.push(now);
     $("live-out").src = setUrl("live", ev.data);
     $("live-frame").textContent = `#${meta.frame}`;
+    // The last N answers are kept for "Download recorded".
+    const keep = Math.max(1, Number($("record-n").value) || 30);
+    state.recorded.push({ frame: meta.frame, blob: ev.data, ext: mode === "depth" ? "png" : "jpg" });
+    if (state.recorded.length > keep) state.recorded.splice(0, state.recorded.length - keep);
+    $("record-count").textContent = state.recorded.length;
+    $("record-save").disabled = false;
     liveStats(l);
     done(meta.frame);
   };
@@ -464,12 +687,8 @@ function init() {
     });
   }
   $("run").addEventListener("click", runUpload);
-  // The range inputs are there only when seathru is picked; picking an image with seathru
-  // waits for Run, as the range file usually comes second.
-  const showRange = () => { $("range-inputs").hidden = $("method").value !== "seathru"; };
-  $("method").addEventListener("change", showRange);
-  showRange();
-  // Likewise the mask input is there only with refine=mask, and the mask comes second.
+  // With seathru, picking an image waits for Run, as the range file usually comes second.
+  // The mask input is there only with refine=mask, and the mask comes second too.
   const showMask = () => { $("mask-input").hidden = $("refine").value !== "mask"; };
   $("refine").addEventListener("change", showMask);
   showMask();
@@ -484,10 +703,27 @@ function init() {
     state.key = $("api-key").value.trim();
     sessionStorage.setItem("aquadepth-key", state.key);
     refreshStatus();
+    menus();
   };
   $("key-save").addEventListener("click", saveKey);
   $("api-key").addEventListener("keydown", (e) => { if (e.key === "Enter") saveKey(); });
+  for (const b of document.querySelectorAll("[data-download]")) {
+    b.addEventListener("click", async () => {
+      try {
+        const { blob, name } = await prepareDownload(b.dataset.download);
+        save(blob, name);
+      } catch (e) {
+        showError(e.message);
+      }
+    });
+  }
+  $("points-toggle").addEventListener("change", () => {
+    $("points-overlay").hidden = !$("points-toggle").checked;
+  });
+  $("record-save").addEventListener("click", () => saveRecorded().catch((e) => showError(e.message)));
+  const menus = () => loadMenus().catch((e) => showError(`cannot load the server's methods: ${e.message}`));
   setupDrop();
+  menus();
   refreshStatus();
   setInterval(refreshStatus, 10000);
 }
