@@ -13,7 +13,8 @@
 #      requests sent / frames and frames lost.
 # The server first gets one untimed client pass (its warm-up, as `bench enhance` has its own).
 # Runs 1 and 2 alternate $REPEATS times (default 3) so both see the same machine; the script
-# prints one JSON line per run and the median ratio. Uses $AQUADEPTH_BIN (default
+# prints one JSON line per run and the median ratio. $AHEAD (default 1) is the client's
+# --ahead. Uses $AQUADEPTH_BIN (default
 # target/release/aquadepth).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,6 +24,8 @@ workers="${3:-1}"
 bin="${AQUADEPTH_BIN:-target/release/aquadepth}"
 methods="${METHODS:-fusion none}"
 repeats="${REPEATS:-3}"
+# Requests uploaded ahead of the --concurrency being worked on (the client's --ahead).
+ahead="${AHEAD:-1}"
 tmp="$(mktemp -d)"
 server_pid=""
 cleanup() { [ -n "$server_pid" ] && kill "$server_pid" 2>/dev/null; rm -rf "$tmp"; }
@@ -54,7 +57,7 @@ for m in $methods; do
   for r in $(seq 1 "$repeats"); do
     bench="$("$bin" bench enhance "$img" --method "$m" --frames "$frames")"
     rm -rf "$tmp/out"
-    client="$("$bin" client enhance --server "$url" --concurrency "$workers" --method "$m" -o "$tmp/out" "$tmp/in" 2>/dev/null)"
+    client="$("$bin" client enhance --server "$url" --concurrency "$workers" --ahead "$ahead" --method "$m" -o "$tmp/out" "$tmp/in" 2>/dev/null)"
     python3 - "$m" "$workers" "$bench" "$client" <<'PY'
 import json, sys
 m, w, b, c = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])

@@ -65,9 +65,13 @@ pub struct ServerArgs {
 /// Inputs, outputs and pacing of a batch.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BatchArgs {
-    /// Requests in flight at once; the server's worker count keeps it busy.
+    /// Requests being worked on at once; the server's worker count keeps it busy.
     #[arg(long, short = 'j', default_value_t = 4)]
     pub concurrency: usize,
+    /// Requests uploaded ahead of those, waiting in the server's queue, so that a worker that
+    /// finishes finds its next frame already there (0: exactly --concurrency in flight).
+    #[arg(long, default_value_t = 1)]
+    pub ahead: usize,
     /// Output folder; output names mirror the inputs (stem + the format's extension).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -311,10 +315,15 @@ fn secs(v: f64, name: &str) -> Result<Duration, Fail> {
         .ok_or_else(|| usage(format!("--{name} must be a number of seconds > 0, got {v}")))
 }
 
-fn client_for(s: &ServerArgs, concurrency: usize, budget: Option<u64>) -> Result<Client, Fail> {
-    if concurrency == 0 {
+/// Requests a batch keeps in flight: `--concurrency` worked on plus `--ahead` queued.
+fn in_flight(b: &BatchArgs) -> Result<usize, Fail> {
+    if b.concurrency == 0 {
         return Err(usage("--concurrency must be at least 1"));
     }
+    Ok(b.concurrency + b.ahead)
+}
+
+fn client_for(s: &ServerArgs, concurrency: usize, budget: Option<u64>) -> Result<Client, Fail> {
     let token = s
         .api_key_file
         .as_deref()
@@ -646,11 +655,19 @@ async fn enhance(c: EnhanceCmd) -> Result<bool, Fail> {
     let format = image_format(q.format.as_deref(), &Default::default())
         .map_err(|e| usage(problem_detail(e)))?;
     let (jobs, skipped) = plan(&c.batch, IMAGE_EXTENSIONS, format.extension(), Path::exists)?;
-    let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
+    let client = client_for(
+        &c.server,
+        in_flight(&c.batch)?,
+        budget(&c.batch, jobs.len()),
+    )?;
     let q = &q;
     let client_ref = &client;
-    Ok(
-        run_batch(&client, jobs, skipped, c.batch.concurrency, |bytes, job| {
+    Ok(run_batch(
+        &client,
+        jobs,
+        skipped,
+        c.batch.concurrency + c.batch.ahead,
+        |bytes, job| {
             let range = range_file(&job.input.path);
             async move {
                 let out = match range? {
@@ -660,9 +677,9 @@ async fn enhance(c: EnhanceCmd) -> Result<bool, Fail> {
                 .map_err(JobError::Server)?;
                 write(job.out.clone(), out.bytes).await
             }
-        })
-        .await,
+        },
     )
+    .await)
 }
 
 fn sidecar_of(out: &Path) -> PathBuf {
@@ -719,11 +736,15 @@ async fn depth(c: DepthCmd) -> Result<bool, Fail> {
     let (jobs, skipped) = plan(&c.batch, IMAGE_EXTENSIONS, format.extension(), |p| {
         p.exists() && (!sidecar || sidecar_of(p).exists())
     })?;
-    let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
+    let client = client_for(
+        &c.server,
+        in_flight(&c.batch)?,
+        budget(&c.batch, jobs.len()),
+    )?;
     let q = &q;
     let client_ref = &client;
     let masks = &masks;
-    Ok(run_batch(&client, jobs, skipped, c.batch.concurrency, |bytes, job| async move {
+    Ok(run_batch(&client, jobs, skipped, c.batch.concurrency + c.batch.ahead, |bytes, job| async move {
         let mask = mask_of(masks, &job.input.path)?;
         let out = client_ref
             .depth_with_mask(bytes, mask, q)
@@ -793,7 +814,11 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
     );
     let gt_of: std::collections::HashMap<String, String> =
         pairing.pairs.into_iter().map(|p| (p.image, p.gt)).collect();
-    let client = client_for(&c.server, c.batch.concurrency, budget(&c.batch, jobs.len()))?;
+    let client = client_for(
+        &c.server,
+        in_flight(&c.batch)?,
+        budget(&c.batch, jobs.len()),
+    )?;
     let (q, gt_dir, prediction, client_ref) = (&q, &c.gt, c.prediction, &client);
     let gt_of = &gt_of;
     let masks = &masks;
@@ -801,7 +826,7 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
         &client,
         jobs,
         skipped,
-        c.batch.concurrency,
+        c.batch.concurrency + c.batch.ahead,
         |bytes, job| async move {
             let name = job
                 .input

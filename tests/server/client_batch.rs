@@ -331,7 +331,8 @@ async fn a_wrong_key_shows_the_401_and_stops_at_once() {
     );
     let sum = &run.summary;
     let failed = sum["failed"].as_array().unwrap();
-    assert!(!failed.is_empty() && failed.len() <= 2, "{sum}");
+    // At most the requests in flight: --concurrency 2 plus --ahead 1.
+    assert!(!failed.is_empty() && failed.len() <= 3, "{sum}");
     assert_eq!(failed[0]["status"], 401, "{sum}");
     assert_eq!(
         sum["not_sent"].as_u64().unwrap() + failed.len() as u64,
@@ -339,7 +340,7 @@ async fn a_wrong_key_shows_the_401_and_stops_at_once() {
         "{sum}"
     );
     assert_eq!(sum["retries"], 0, "{sum}");
-    assert!(served_with_key(&s, "/enhance", Some(401), "right").await <= 2);
+    assert!(served_with_key(&s, "/enhance", Some(401), "right").await <= 3);
     assert!(files_in(&out).is_empty());
 }
 
