@@ -115,11 +115,25 @@ pub struct ServeConfig {
     #[arg(long, env = "AQUADEPTH_SEND_TIMEOUT_S", default_value_t = 30.0)]
     pub send_timeout_s: f64,
 
+    /// ONNX Runtime execution providers to try in order, comma-separated: cpu, cuda,
+    /// tensorrt (a model's manifest may set its own). One that cannot run is skipped with a log
+    /// line when a later one exists; the last failing fails the model (docs/engine.md).
+    #[arg(long, env = "AQUADEPTH_EXECUTION_PROVIDERS", default_value = "cpu", value_parser = parse_providers)]
+    pub execution_providers: crate::engine::providers::ProviderList,
+
+    /// GPU device id of the cuda and tensorrt providers.
+    #[arg(long, env = "AQUADEPTH_DEVICE_ID", default_value_t = 0)]
+    pub device_id: i32,
+
     /// Most open connections (/stream included); a connection past it is answered 503 and
     /// closed at once. Default: the open-file limit read at start-up, less headroom for
     /// models, logs and the pools (see `http::conn::default_max_connections`).
     #[arg(long, env = "AQUADEPTH_MAX_CONNECTIONS")]
     pub max_connections: Option<usize>,
+}
+
+fn parse_providers(s: &str) -> Result<crate::engine::providers::ProviderList, String> {
+    s.parse()
 }
 
 /// Number of cores this process may use.

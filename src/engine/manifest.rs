@@ -62,6 +62,14 @@ pub struct Manifest {
     pub queue_capacity: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_batch: Option<usize>,
+    /// Execution providers to try in order for this model (overrides the server's
+    /// `--execution-providers`), e.g. `["cuda", "cpu"]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Vec<String>>)]
+    pub execution_providers: Option<Vec<super::providers::Provider>>,
+    /// GPU device of `cuda`/`tensorrt` for this model (overrides `--device-id`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device_id: Option<i32>,
     /// Folder the manifest was read from; `file` is resolved against it.
     #[serde(skip)]
     #[schema(ignore)]

@@ -38,13 +38,14 @@
 //! # Metrics (`metrics` crate; the HTTP layer installs the recorder)
 //!
 //! gauge `aquadepth_queue_depth{pool}`, histogram `aquadepth_queue_wait_seconds{pool}`,
-//! histogram `aquadepth_inference_seconds{model}`, histogram `aquadepth_batch_size{model}`,
+//! histogram `aquadepth_inference_seconds{model,provider}`, histogram `aquadepth_batch_size{model}`,
 //! counter `aquadepth_rejections_total{pool,reason}` with reason one of
 //! `queue_full|deadline|cancelled|shutdown`. A session pool's `pool` label is its model name.
 
 pub mod cpu;
 pub mod manifest;
 pub mod priority;
+pub mod providers;
 pub mod queue;
 pub mod registry;
 pub mod runtime;

@@ -89,6 +89,9 @@ pub struct ModelInfo {
 /// A ready model's pool.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct PoolInfo {
+    /// The execution provider the pool really runs on (`cpu`, `cuda`, `tensorrt`).
+    #[schema(value_type = String, example = "cpu")]
+    pub execution_provider: super::providers::Provider,
     pub workers: usize,
     pub intra_threads: usize,
     pub queue_capacity: usize,
@@ -278,6 +281,7 @@ impl Registry {
                     ModelStatus::Ready(p) => {
                         let s = p.settings();
                         let pool = PoolInfo {
+                            execution_provider: p.provider(),
                             workers: s.workers,
                             intra_threads: s.intra_threads,
                             queue_capacity: s.queue_capacity,

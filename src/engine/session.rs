@@ -15,6 +15,7 @@ use ort::value::{Outlet, TensorRef};
 use tokio::sync::oneshot;
 
 use super::manifest::{Manifest, TensorInfo};
+use super::providers::{self, Provider};
 use super::queue::{self, Queue, QueueStats, Reply};
 use super::{EngineError, panic_text, runtime};
 
@@ -73,6 +74,11 @@ pub struct PoolConfig {
     pub batch_wait: Duration,
     /// Run each session once on zeros at load, so the first request does not pay for it.
     pub warmup: bool,
+    /// Execution providers to try in order (a manifest's own list wins); see
+    /// [`super::providers`].
+    pub providers: Vec<Provider>,
+    /// GPU device of the `cuda`/`tensorrt` providers (a manifest's `device_id` wins).
+    pub device_id: i32,
 }
 
 impl Default for PoolConfig {
@@ -84,6 +90,8 @@ impl Default for PoolConfig {
             max_batch: 1,
             batch_wait: Duration::from_millis(2),
             warmup: true,
+            providers: vec![Provider::Cpu],
+            device_id: 0,
         }
     }
 }
@@ -109,7 +117,20 @@ impl PoolConfig {
             max_batch: cfg.max_batch,
             batch_wait: Duration::from_micros(cfg.batch_wait_us),
             warmup: true,
+            providers: cfg.execution_providers.0.clone(),
+            device_id: cfg.device_id,
         }
+    }
+
+    /// The providers and device a model tries: its manifest's, else this config's.
+    pub fn providers_for(&self, manifest: &Manifest) -> (Vec<Provider>, i32) {
+        (
+            manifest
+                .execution_providers
+                .clone()
+                .unwrap_or_else(|| self.providers.clone()),
+            manifest.device_id.unwrap_or(self.device_id),
+        )
     }
 
     /// Manifest overrides win over this config, which wins over the defaults
@@ -160,6 +181,7 @@ fn tensor_info(outlet: &Outlet) -> TensorInfo {
 pub struct ModelSession {
     manifest: Arc<Manifest>,
     session: Session,
+    provider: Provider,
 }
 
 impl std::fmt::Debug for ModelSession {
@@ -179,31 +201,73 @@ impl ModelSession {
         intra_threads: usize,
     ) -> Result<ModelSession, EngineError> {
         let bytes = source.bytes(manifest)?;
-        Self::from_bytes(Arc::new(manifest.clone()), &bytes, intra_threads)
+        Self::from_bytes(
+            Arc::new(manifest.clone()),
+            &bytes,
+            intra_threads,
+            &[Provider::Cpu],
+            0,
+        )
     }
 
+    /// A session on the first of `providers` that works (module [`super::providers`]): each
+    /// one skipped is logged with its reason when a later one exists; when none works the
+    /// error lists every reason.
     fn from_bytes(
         manifest: Arc<Manifest>,
         bytes: &[u8],
         intra_threads: usize,
+        providers: &[Provider],
+        device_id: i32,
     ) -> Result<ModelSession, EngineError> {
         let runtime = runtime::ensure()?;
         let load_err = |detail: String| EngineError::ModelLoad {
             model: manifest.name.clone(),
             detail,
         };
-        let session = catch_unwind(AssertUnwindSafe(|| {
-            Session::builder(runtime.environment())
-                .map_err(|e| e.to_string())?
-                .with_intra_threads(intra_threads.max(1))
-                .map_err(|e| e.to_string())?
-                .with_inter_threads(1)
-                .map_err(|e| e.to_string())?
-                .commit_from_memory(bytes)
-                .map_err(|e| e.to_string())
-        }))
-        .map_err(|p| load_err(format!("ort panicked: {}", panic_text(p.as_ref()))))?
-        .map_err(load_err)?;
+        let mut reasons = Vec::new();
+        let mut chosen = None;
+        for (k, &provider) in providers.iter().enumerate() {
+            let attempt = catch_unwind(AssertUnwindSafe(|| {
+                let builder = Session::builder(runtime.environment())
+                    .map_err(|e| e.to_string())?
+                    .with_intra_threads(intra_threads.max(1))
+                    .map_err(|e| e.to_string())?
+                    .with_inter_threads(1)
+                    .map_err(|e| e.to_string())?;
+                let mut builder = providers::register(provider, device_id, builder)?;
+                builder.commit_from_memory(bytes).map_err(|e| e.to_string())
+            }))
+            .unwrap_or_else(|p| Err(format!("ort panicked: {}", panic_text(p.as_ref()))));
+            match attempt {
+                Ok(session) => {
+                    chosen = Some((session, provider));
+                    break;
+                }
+                Err(why) => {
+                    if let Some(next) = providers.get(k + 1) {
+                        tracing::warn!(
+                            model = %manifest.name,
+                            provider = %provider,
+                            next = %next,
+                            "execution provider {provider} skipped: {why}"
+                        );
+                    }
+                    reasons.push(format!("{provider}: {why}"));
+                }
+            }
+        }
+        let Some((session, provider)) = chosen else {
+            return Err(load_err(format!(
+                "no execution provider of [{}] could run it: {}",
+                providers
+                    .iter()
+                    .map(|p| p.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                reasons.join("; ")
+            )));
+        };
         let inputs: Vec<TensorInfo> = session.inputs().iter().map(tensor_info).collect();
         let outputs: Vec<TensorInfo> = session.outputs().iter().map(tensor_info).collect();
         manifest
@@ -212,11 +276,20 @@ impl ModelSession {
                 path: format!("of {} in {}", manifest.name, manifest.base_dir.display()),
                 detail: format!("does not match the graph {}: {detail}", manifest.file),
             })?;
-        Ok(ModelSession { manifest, session })
+        Ok(ModelSession {
+            manifest,
+            session,
+            provider,
+        })
     }
 
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// The execution provider this session runs on.
+    pub fn provider(&self) -> Provider {
+        self.provider
     }
 
     /// Runs `n` images (`n × 3 × H × W` values, CHW each) and returns `n × h × w` values.
@@ -299,6 +372,7 @@ impl Reply for InferJob {
 pub struct SessionPool {
     manifest: Arc<Manifest>,
     settings: ResolvedPool,
+    provider: Provider,
     queue: Arc<Queue<InferJob>>,
 }
 
@@ -320,12 +394,20 @@ impl SessionPool {
         config: &PoolConfig,
     ) -> Result<SessionPool, EngineError> {
         let settings = config.resolve(&manifest);
+        let (mut providers, device_id) = config.providers_for(&manifest);
         let bytes = source.bytes(&manifest)?;
         let manifest = Arc::new(manifest);
         let mut sessions = Vec::with_capacity(settings.workers);
         for i in 0..settings.workers {
-            let mut session =
-                ModelSession::from_bytes(manifest.clone(), &bytes, settings.intra_threads)?;
+            let mut session = ModelSession::from_bytes(
+                manifest.clone(),
+                &bytes,
+                settings.intra_threads,
+                &providers,
+                device_id,
+            )?;
+            // The other sessions go straight to the provider the first one found.
+            providers = vec![session.provider()];
             if config.warmup {
                 // The first session also proves that a full batch runs when batching is on.
                 let n = if i == 0 { settings.max_batch } else { 1 };
@@ -337,6 +419,9 @@ impl SessionPool {
             }
             sessions.push(session);
         }
+        let provider = sessions
+            .first()
+            .map_or(Provider::Cpu, ModelSession::provider);
         let queue: Arc<Queue<InferJob>> = Queue::new(&manifest.name, settings.queue_capacity);
         for (i, session) in sessions.into_iter().enumerate() {
             let q = queue.clone();
@@ -357,11 +442,13 @@ impl SessionPool {
             intra_threads = settings.intra_threads,
             queue_capacity = settings.queue_capacity,
             max_batch = settings.max_batch,
+            execution_provider = %provider,
             "model loaded"
         );
         Ok(SessionPool {
             manifest,
             settings,
+            provider,
             queue,
         })
     }
@@ -424,6 +511,11 @@ impl SessionPool {
         &self.manifest.name
     }
 
+    /// The execution provider every session of the pool runs on.
+    pub fn provider(&self) -> Provider {
+        self.provider
+    }
+
     pub fn settings(&self) -> ResolvedPool {
         self.settings
     }
@@ -468,8 +560,11 @@ fn worker(queue: Arc<Queue<InferJob>>, mut session: ModelSession, settings: Reso
     let out_len = session.manifest.output_len();
     let wait = Duration::from_micros(settings.batch_wait_us);
     // Registered once per worker, not looked up per run (see `queue::Meters`).
-    let inference_seconds =
-        metrics::histogram!("aquadepth_inference_seconds", "model" => model.clone());
+    let inference_seconds = metrics::histogram!(
+        "aquadepth_inference_seconds",
+        "model" => model.clone(),
+        "provider" => session.provider().name()
+    );
     let batch_size = metrics::histogram!("aquadepth_batch_size", "model" => model.clone());
     while let Some(batch) = queue.next_batch(settings.max_batch, wait) {
         let n = batch.len();

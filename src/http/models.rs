@@ -31,6 +31,10 @@ pub struct ModelInfo {
     /// Capacity of its queue.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub queue_capacity: Option<usize>,
+    /// Where it runs: `native` (the built-in prior, on the CPU pool), or the ONNX Runtime
+    /// execution provider its pool really got (`cpu`, `cuda`, `tensorrt`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub execution_provider: Option<String>,
     /// The model's manifest (ONNX models).
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
@@ -56,7 +60,7 @@ pub struct ModelList {
     tag = "operations",
     summary = "Loaded models",
     description = "Every model: the native `prior` (always ready) and each configured ONNX model with its manifest, \
-        status (a model that failed to load says why), pool size and queue capacity.",
+        status (a model that failed to load says why), pool size, queue capacity and the execution provider its pool runs on.",
     responses(
         (status = 200, description = "The models", body = ModelList),
         (status = 503, description = "Still starting: models are loading", body = super::problem::Problem, content_type = "application/problem+json"),
@@ -73,6 +77,7 @@ pub async fn models(State(state): State<AppState>) -> Result<Json<ModelList>, Ap
         convention: Some(crate::depth::Convention::InverseRelative.name().to_owned()),
         workers: Some(cpu.workers()),
         queue_capacity: Some(cpu.capacity()),
+        execution_provider: Some("native".to_owned()),
         manifest: None,
         details: Some(serde_json::json!({
             "pool": cpu.name(),
@@ -105,6 +110,10 @@ fn onnx_info(m: EngineModel) -> ModelInfo {
             .map(|mf| mf.convention.name().to_owned()),
         workers: m.pool.as_ref().map(|p| p.workers),
         queue_capacity: m.pool.as_ref().map(|p| p.queue_capacity),
+        execution_provider: m
+            .pool
+            .as_ref()
+            .map(|p| p.execution_provider.name().to_owned()),
         manifest: m
             .manifest
             .as_ref()

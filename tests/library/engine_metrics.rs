@@ -71,6 +71,7 @@ fn pools_report_depth_wait_inference_batch_and_rejections() {
         max_batch: 2,
         batch_wait: Duration::from_secs(2),
         warmup: true,
+        ..PoolConfig::default()
     };
     let sessions = SessionPool::new(
         embedded_prior_manifest(),
@@ -117,7 +118,7 @@ fn pools_report_depth_wait_inference_batch_and_rejections() {
     assert_eq!(
         line_value(
             &text,
-            "aquadepth_inference_seconds_count{model=\"prior-onnx\"}"
+            "aquadepth_inference_seconds_count{model=\"prior-onnx\",provider=\"cpu\"}"
         ),
         Some(1.0),
         "{text}"

@@ -32,6 +32,7 @@ fn pool_config(workers: usize, capacity: usize, max_batch: usize) -> PoolConfig 
         max_batch,
         batch_wait: Duration::from_millis(2),
         warmup: true,
+        ..PoolConfig::default()
     }
 }
 

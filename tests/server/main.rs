@@ -13,6 +13,7 @@ mod http_load;
 mod http_mask;
 mod http_ops;
 mod http_points;
+mod http_providers;
 mod http_quality;
 mod http_seathru;
 mod http_shutdown;
