@@ -5,6 +5,16 @@
 #
 #   docker build -f docker/Dockerfile -t aquadepth:0.1.0 .
 #
+# The GPU variant (CUDA execution provider; needs the NVIDIA container toolkit to run):
+#
+#   docker build -f docker/Dockerfile -t aquadepth:0.1.0-gpu \
+#     --build-arg ORT_REQUIREMENTS=docker/onnxruntime-gpu-requirements.txt \
+#     --build-arg RUNTIME_IMAGE=nvidia/cuda:13.0.1-cudnn-runtime-ubuntu24.04 \
+#     --build-arg EXECUTION_PROVIDERS=cuda,cpu .
+#
+# Every base image is a build argument (PYTHON_IMAGE, RUST_IMAGE, RUNTIME_IMAGE), so a site
+# with its own registry mirror builds with `--build-arg RUST_IMAGE=mirror.local/rust:...`.
+#
 # Stages: `ort` takes libonnxruntime out of the onnxruntime wheel (the only download),
 # `builder` compiles the release binary with a dependency-caching layer, `runtime` is a slim
 # Debian with the binary, the library, curl for HEALTHCHECK and the repository's models/.
@@ -12,19 +22,26 @@
 
 ARG RUST_VERSION=1.95
 ARG DEBIAN_SUITE=bookworm
+ARG PYTHON_IMAGE=python:3.11-slim-${DEBIAN_SUITE}
+ARG RUST_IMAGE=rust:${RUST_VERSION}-${DEBIAN_SUITE}
+# The GPU image uses an NVIDIA CUDA + cuDNN runtime (Ubuntu 24.04: its glibc is newer than
+# the builder's, so the binary runs on it).
+ARG RUNTIME_IMAGE=debian:${DEBIAN_SUITE}-slim
 
 # ---------------------------------------------------------------------------------------------
 # ONNX Runtime: the CPU shared library from the PyPI wheel, pinned by version and hash. This
 # stage runs on the target platform, so pip picks that platform's wheel (x86_64 or aarch64).
-FROM python:3.11-slim-${DEBIAN_SUITE} AS ort
+FROM ${PYTHON_IMAGE} AS ort
+# onnxruntime (CPU) by default; docker/onnxruntime-gpu-requirements.txt for the GPU image.
+ARG ORT_REQUIREMENTS=docker/onnxruntime-requirements.txt
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PIP_NO_CACHE_DIR=1
 WORKDIR /ort
-COPY docker/onnxruntime-requirements.txt ./requirements.txt
+COPY ${ORT_REQUIREMENTS} ./requirements.txt
 # The wheel is a zip: extract only the libraries and the licence files, then add the soname
 # link (libonnxruntime.so.1) that ORT_DYLIB_PATH names.
 RUN pip download --no-deps --only-binary=:all: --require-hashes -r requirements.txt -d wheel \
-    && python -c "import glob, zipfile; z = zipfile.ZipFile(glob.glob('wheel/onnxruntime-*.whl')[0]); [z.extract(n, 'x') for n in z.namelist() if n.startswith('onnxruntime/capi/libonnxruntime') or n in ('onnxruntime/LICENSE', 'onnxruntime/ThirdPartyNotices.txt')]" \
+    && python -c "import glob, zipfile; z = zipfile.ZipFile(glob.glob('wheel/onnxruntime*.whl')[0]); [z.extract(n, 'x') for n in z.namelist() if n.startswith('onnxruntime/capi/libonnxruntime') or n in ('onnxruntime/LICENSE', 'onnxruntime/ThirdPartyNotices.txt')]" \
     && mkdir -p lib share \
     && mv x/onnxruntime/capi/libonnxruntime* lib/ \
     && mv x/onnxruntime/LICENSE x/onnxruntime/ThirdPartyNotices.txt share/ \
@@ -36,7 +53,7 @@ RUN pip download --no-deps --only-binary=:all: --require-hashes -r requirements.
 # ---------------------------------------------------------------------------------------------
 # Release build. The first `cargo build` compiles only the dependencies, against placeholder
 # sources, so that this layer is reused until Cargo.toml or Cargo.lock changes.
-FROM rust:${RUST_VERSION}-${DEBIAN_SUITE} AS builder
+FROM ${RUST_IMAGE} AS builder
 # Drop debug info from the shipped binary; panics still name their location.
 ENV CARGO_PROFILE_RELEASE_STRIP=debuginfo
 WORKDIR /src
@@ -58,7 +75,9 @@ RUN touch src/main.rs src/lib.rs \
     && cp -a models /out/models
 
 # ---------------------------------------------------------------------------------------------
-FROM debian:${DEBIAN_SUITE}-slim AS runtime
+FROM ${RUNTIME_IMAGE} AS runtime
+# cpu, or cuda,cpu in the GPU image (docs/engine.md, "Execution providers").
+ARG EXECUTION_PROVIDERS=cpu
 # curl is the HEALTHCHECK client (the binary has no health subcommand); libstdc++6 is what
 # libonnxruntime links beyond glibc (already in the slim image; named so that it stays).
 # Versions are not pinned: the base image's suite pins the release, and rebuilding picks up
@@ -79,6 +98,7 @@ COPY --from=builder /out/aquadepth /usr/local/bin/aquadepth
 COPY --from=builder /out/models/ /models/
 ENV AQUADEPTH_ADDR=0.0.0.0:8080 \
     AQUADEPTH_LOG_FORMAT=json \
+    AQUADEPTH_EXECUTION_PROVIDERS=${EXECUTION_PROVIDERS} \
     ORT_DYLIB_PATH=/opt/onnxruntime/lib/libonnxruntime.so.1
 USER 10001:10001
 # The working directory stays /, so a relative models/prior resolves to /models/prior.

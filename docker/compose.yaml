@@ -35,6 +35,41 @@ services:
     # cpus: "4"
     restart: unless-stopped
 
+  # The GPU variant, only with `--profile gpu`; needs the NVIDIA container toolkit:
+  #   docker compose -f docker/compose.yaml --profile gpu up --build aquadepth-gpu
+  aquadepth-gpu:
+    profiles: ["gpu"]
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+      args:
+        ORT_REQUIREMENTS: docker/onnxruntime-gpu-requirements.txt
+        RUNTIME_IMAGE: nvidia/cuda:13.0.1-cudnn-runtime-ubuntu24.04
+        EXECUTION_PROVIDERS: cuda,cpu
+    image: aquadepth:0.1.0-gpu
+    ports:
+      - "8081:8080"
+    environment:
+      # One GPU runs a model's sessions; two workers keep it fed while one is between runs.
+      AQUADEPTH_WORKERS: "2"
+      AQUADEPTH_QUEUE_CAPACITY: "64"
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+    stop_grace_period: 35s
+    read_only: true
+    tmpfs:
+      - /tmp
+    cap_drop:
+      - ALL
+    security_opt:
+      - no-new-privileges:true
+    restart: unless-stopped
+
   prometheus:
     image: prom/prometheus:v3.5.0
     command:

@@ -17,3 +17,6 @@ resources:
 images:
   - name: aquadepth
     newTag: 0.1.0
+# The GPU variant (k8s/gpu: nvidia.com/gpu limits, GPU node pool, CUDA first):
+# components:
+#   - gpu

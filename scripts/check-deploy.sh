@@ -7,7 +7,7 @@
 #   - kubernetes-validate --strict (JSON schemas bundled in the package, no network) on every
 #     Kubernetes manifest under k8s/, against the oldest and the newest Kubernetes version
 #     the package bundles that we support (K8S_VERSIONS), and, when kubectl is on PATH, on
-#     the rendered kustomization in both autoscaling variants.
+#     the rendered kustomization in both autoscaling variants and with the GPU component.
 # The tools live in <repo>/.venv-deploy (git-ignored), created on first use from pinned
 # versions (the only step that needs the package index); later runs are offline.
 # Exits non-zero on any finding; the last line is a one-line summary.
@@ -85,6 +85,9 @@ for f in "${yaml_files[@]}"; do
   [[ $f == k8s/* ]] || continue
   grep -q '^apiVersion:' "$f" || continue
   grep -q '^kind: Kustomization' "$f" && continue
+  grep -q '^kind: Component' "$f" && continue
+  # The GPU component's patches are partial objects, validated in the GPU render.
+  [[ $f == k8s/gpu/* ]] && continue
   manifests+=("$f")
 done
 if [[ ${#manifests[@]} -eq 0 ]]; then
@@ -108,6 +111,14 @@ if command -v kubectl >/dev/null 2>&1; then
     renders+=("$tmp/queue-depth.yaml")
   else
     failed+=(kustomize-queue-depth)
+  fi
+  # The GPU variant: k8s/gpu as a component of the default kustomization.
+  cp -r k8s "$tmp/k8s-gpu"
+  printf 'components:\n  - gpu\n' >>"$tmp/k8s-gpu/kustomization.yaml"
+  if kubectl kustomize "$tmp/k8s-gpu" >"$tmp/gpu.yaml" && grep -q 'nvidia.com/gpu: "1"' "$tmp/gpu.yaml"; then
+    renders+=("$tmp/gpu.yaml")
+  else
+    failed+=(kustomize-gpu)
   fi
 else
   echo "check-deploy: kubectl not found, kustomization renders not validated" >&2

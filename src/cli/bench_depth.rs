@@ -117,8 +117,14 @@ pub fn run(args: BenchDepthArgs) -> anyhow::Result<()> {
         encode,
         total,
     ] = stages.map(|v| ms(median_ms(v)));
+    // The provider the model's pool really got (`native` for the built-in prior).
+    let provider = services
+        .models()
+        .get(&model)
+        .map_or("native", |p| p.provider().name());
     let mut line = serde_json::json!({
         "image": args.image.display().to_string(),
+        "execution_provider": provider,
         "width": info.input_width,
         "height": info.input_height,
         "model": model,

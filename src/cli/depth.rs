@@ -51,6 +51,12 @@ pub struct ModelArgs {
     /// `bench depth`).
     #[arg(long)]
     pub intra_threads: Option<usize>,
+    /// ONNX Runtime execution providers to try in order (cpu, cuda, tensorrt), as `serve`'s.
+    #[arg(long, env = "AQUADEPTH_EXECUTION_PROVIDERS", default_value = "cpu")]
+    pub execution_providers: crate::engine::providers::ProviderList,
+    /// GPU device of the cuda/tensorrt providers.
+    #[arg(long, env = "AQUADEPTH_DEVICE_ID", default_value_t = 0)]
+    pub device_id: i32,
 }
 
 impl ModelArgs {
@@ -84,6 +90,8 @@ impl ModelArgs {
             workers: Some(1),
             intra_threads: Some(self.intra_threads.unwrap_or(default_intra).max(1)),
             queue_capacity: 4,
+            providers: self.execution_providers.0.clone(),
+            device_id: self.device_id,
             ..PoolConfig::default()
         };
         let name = self.model.as_str();

@@ -239,15 +239,27 @@ impl Dockerfile {
         found[0]
     }
 
-    /// `ENV K=V ...` settings of the runtime stage (values here have no spaces or quotes).
+    /// `ENV K=V ...` settings of the runtime stage (values here have no spaces or quotes),
+    /// with `${ARG}` references replaced by the stage's `ARG` defaults.
     fn env(&self) -> BTreeMap<String, String> {
+        let args: BTreeMap<String, String> = self
+            .all("ARG")
+            .into_iter()
+            .filter_map(|a| a.split_once('='))
+            .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+            .collect();
         let mut env = BTreeMap::new();
         for rest in self.all("ENV") {
             for pair in rest.split_whitespace() {
                 let (k, v) = pair
                     .split_once('=')
                     .unwrap_or_else(|| panic!("ENV {rest}: use the KEY=VALUE form"));
-                env.insert(k.to_owned(), v.trim_matches('"').to_owned());
+                let mut v = v.trim_matches('"').to_owned();
+                for (name, default) in &args {
+                    v = v.replace(&format!("${{{name}}}"), default);
+                }
+                assert!(!v.contains("${"), "ENV {k}={v}: an ARG without a default");
+                env.insert(k.to_owned(), v);
             }
         }
         env
@@ -876,9 +888,10 @@ fn manifests_are_wired_together() {
         .iter()
         .map(|r| format!("k8s/{}", str_at(r, "resource")))
         .collect();
+    // k8s/gpu/ is a component (its own kustomization, patches of these manifests).
     let expected: BTreeSet<String> = k8s_manifest_files()
         .into_iter()
-        .filter(|f| f != "k8s/hpa-queue-depth.yaml")
+        .filter(|f| f != "k8s/hpa-queue-depth.yaml" && !f.starts_with("k8s/gpu/"))
         .collect();
     assert_eq!(listed, expected, "k8s/kustomization.yaml resources");
     assert_eq!(
