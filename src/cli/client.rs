@@ -126,6 +126,18 @@ pub struct EnhanceCmd {
     pub range_max: Option<f32>,
 }
 
+/// The refinement options of `/depth` and `/evaluate`, by the query's names.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RefineFlags {
+    /// guided, none or mask (with --masks DIR).
+    #[arg(long)]
+    pub refine: Option<String>,
+    #[arg(long)]
+    pub gf_radius: Option<u32>,
+    #[arg(long, allow_negative_numbers = true)]
+    pub gf_eps: Option<f32>,
+}
+
 /// `/depth`'s options, by the query's names.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DepthFlags {
@@ -138,13 +150,8 @@ pub struct DepthFlags {
     /// Gaussian σ of the enhancement's unsharp step.
     #[arg(long, allow_negative_numbers = true)]
     pub sigma: Option<f32>,
-    /// guided, none or mask (with --masks DIR).
-    #[arg(long)]
-    pub refine: Option<String>,
-    #[arg(long)]
-    pub gf_radius: Option<u32>,
-    #[arg(long, allow_negative_numbers = true)]
-    pub gf_eps: Option<f32>,
+    #[command(flatten)]
+    pub refine: RefineFlags,
     /// input or model.
     #[arg(long)]
     pub size: Option<String>,
@@ -203,13 +210,9 @@ pub struct EvaluateCmd {
     pub gt_scale: Option<f64>,
     #[arg(long)]
     pub pred_scale: Option<f64>,
-    /// Refinement of the predicted maps: guided, none or mask (with --masks DIR).
-    #[arg(long)]
-    pub refine: Option<String>,
-    #[arg(long)]
-    pub gf_radius: Option<u32>,
-    #[arg(long, allow_negative_numbers = true)]
-    pub gf_eps: Option<f32>,
+    /// Refinement of the predicted maps.
+    #[command(flatten)]
+    pub refine: RefineFlags,
     /// --refine mask: the folder of guide masks, paired by stem; each goes as `refine_mask`.
     #[arg(long)]
     pub masks: Option<PathBuf>,
@@ -771,9 +774,9 @@ fn depth_query(d: &DepthFlags, format: Option<String>) -> DepthQuery {
         model: d.model.clone(),
         enhance: d.enhance.clone(),
         sigma: d.sigma,
-        refine: d.refine.clone(),
-        gf_radius: d.gf_radius,
-        gf_eps: d.gf_eps,
+        refine: d.refine.refine.clone(),
+        gf_radius: d.refine.gf_radius,
+        gf_eps: d.refine.gf_eps,
         format,
         size: d.size.clone(),
         ..DepthQuery::default()
@@ -791,9 +794,9 @@ async fn evaluate(c: EvaluateCmd) -> Result<bool, Fail> {
         compare: c.compare,
         gt_scale: c.gt_scale,
         pred_scale: c.pred_scale,
-        refine: c.refine.clone(),
-        gf_radius: c.gf_radius,
-        gf_eps: c.gf_eps,
+        refine: c.refine.refine.clone(),
+        gf_radius: c.refine.gf_radius,
+        gf_eps: c.refine.gf_eps,
         ..EvaluateQuery::default()
     };
     let masks = mask_names(q.refine.as_deref(), c.masks.as_deref())?;
@@ -917,9 +920,9 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
             let d = &c.depth;
             if d.model.is_some()
                 || d.enhance.is_some()
-                || d.refine.is_some()
-                || d.gf_radius.is_some()
-                || d.gf_eps.is_some()
+                || d.refine.refine.is_some()
+                || d.refine.gf_radius.is_some()
+                || d.refine.gf_eps.is_some()
                 || d.size.is_some()
             {
                 return Err(usage(

@@ -327,18 +327,40 @@ pub(crate) fn decode_rgb8(bytes: &[u8], limits: &DecodeLimits) -> Result<RgbImag
     native_to_rgb8(native)
 }
 
-/// See [`decode_mask`](super::decode_mask): a pixel is valid when any colour sample is
-/// non-zero (alpha is ignored).
-pub(crate) fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, CodecError> {
+/// A mask file decoded in its native layout, with its name for messages and its layout.
+fn decode_mask_native(
+    bytes: &[u8],
+    limits: &DecodeLimits,
+    extra_per_pixel: u64,
+) -> Result<(Native, String, usize, Sample), CodecError> {
     let n = decode_native(
         bytes,
         limits,
         IMAGE_KINDS,
         "a PNG/JPEG/TIFF/WebP mask image",
-        2,
+        extra_per_pixel,
     )?;
     let what = format!("{} mask", n.format.name());
     let (channels, kind) = layout(n.color, &what)?;
+    Ok((n, what, channels, kind))
+}
+
+/// One 8-bit value per pixel as a grey image, turned the way the file's orientation says.
+fn oriented_gray(n: &Native, values: Vec<u8>, what: &str) -> Result<GrayImage, CodecError> {
+    let mut gray = GrayImage::from_raw(n.width, n.height, values)
+        .ok_or_else(|| CodecError::Unsupported(format!("{what}: decoder returned short data")))?;
+    if n.orientation != Orientation::NoTransforms {
+        let mut d = DynamicImage::ImageLuma8(gray);
+        d.apply_orientation(n.orientation);
+        gray = d.into_luma8();
+    }
+    Ok(gray)
+}
+
+/// See [`decode_mask`](super::decode_mask): a pixel is valid when any colour sample is
+/// non-zero (alpha is ignored).
+pub(crate) fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, CodecError> {
+    let (n, what, channels, kind) = decode_mask_native(bytes, limits, 2)?;
     let colour = if channels >= 3 { 3 } else { 1 };
     let bps = kind.size();
     let nonzero = |s: &[u8]| match kind {
@@ -353,13 +375,7 @@ pub(crate) fn decode_mask(bytes: &[u8], limits: &DecodeLimits) -> Result<Mask, C
         .chunks_exact(channels * bps)
         .map(|px| u8::from((0..colour).any(|c| nonzero(&px[c * bps..(c + 1) * bps]))))
         .collect();
-    let mut gray = GrayImage::from_raw(n.width, n.height, flags)
-        .ok_or_else(|| CodecError::Unsupported(format!("{what}: decoder returned short data")))?;
-    if n.orientation != Orientation::NoTransforms {
-        let mut d = DynamicImage::ImageLuma8(gray);
-        d.apply_orientation(n.orientation);
-        gray = d.into_luma8();
-    }
+    let gray = oriented_gray(&n, flags, &what)?;
     let (width, height) = gray.dimensions();
     Ok(Mask {
         width,
@@ -377,15 +393,7 @@ pub(crate) fn decode_guide_mask(
     bytes: &[u8],
     limits: &DecodeLimits,
 ) -> Result<GrayImage, CodecError> {
-    let n = decode_native(
-        bytes,
-        limits,
-        IMAGE_KINDS,
-        "a PNG/JPEG/TIFF/WebP mask image",
-        1,
-    )?;
-    let what = format!("{} mask", n.format.name());
-    let (channels, kind) = layout(n.color, &what)?;
+    let (n, what, channels, kind) = decode_mask_native(bytes, limits, 1)?;
     if kind != Sample::U8 {
         return Err(CodecError::Unusable(format!(
             "{what} has {}-bit samples; refine=mask needs an 8-bit grey (or RGB) mask with \
@@ -405,14 +413,7 @@ pub(crate) fn decode_guide_mask(
             })
             .collect()
     };
-    let mut gray = GrayImage::from_raw(n.width, n.height, luma)
-        .ok_or_else(|| CodecError::Unsupported(format!("{what}: decoder returned short data")))?;
-    if n.orientation != Orientation::NoTransforms {
-        let mut d = DynamicImage::ImageLuma8(gray);
-        d.apply_orientation(n.orientation);
-        gray = d.into_luma8();
-    }
-    Ok(gray)
+    oriented_gray(&n, luma, &what)
 }
 
 #[cfg(test)]
