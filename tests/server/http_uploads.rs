@@ -284,6 +284,18 @@ async fn refusals_reach_clients_that_send_the_whole_body_first() {
         assert_status(&text, 401);
         assert!(!text.contains("100 Continue"), "{text}");
     }
+    // While draining, work is refused with 503: a 12 MB upload still reads its answer.
+    s.state.set_phase(aquadepth::http::Phase::Draining);
+    let text = refused_after_the_whole_body(
+        &s,
+        "/enhance",
+        "authorization: Bearer good-key\r\n",
+        &body,
+        503,
+    )
+    .await;
+    assert!(text.contains("application/problem+json"), "{text}");
+    s.state.set_phase(aquadepth::http::Phase::Ready);
     s.stop().await;
 
     let s = Server::start(&["--max-body-bytes", "4000000"]).await;
