@@ -447,7 +447,19 @@ impl HttpBody for EndMarked {
 }
 
 /// Answer a connection past the cap and close it, without waiting on the client.
-fn refuse(stream: TcpStream, last_log: &mut Option<Instant>, cap: usize) {
+/// Refused connections whose request is read and dropped for a moment after the 503, so that
+/// the answer is not lost to a reset (beyond it they are just closed).
+const LINGERING_REFUSALS: usize = 64;
+/// How long, and how much, a refused connection's request is read before it is closed.
+const REFUSAL_LINGER: Duration = Duration::from_millis(500);
+const REFUSAL_LINGER_BYTES: usize = 64 * 1024;
+
+fn refuse(
+    stream: TcpStream,
+    last_log: &mut Option<Instant>,
+    cap: usize,
+    lingering: &Arc<Semaphore>,
+) {
     metrics::counter!(REFUSED).increment(1);
     if last_log.is_none_or(|t| t.elapsed() >= Duration::from_secs(10)) {
         *last_log = Some(Instant::now());
@@ -457,9 +469,32 @@ fn refuse(stream: TcpStream, last_log: &mut Option<Instant>, cap: usize) {
              (--max-connections)"
         );
     }
-    // A non-blocking write of what fits, then close: the accept loop never waits here.
+    // A non-blocking write of what fits: the accept loop never waits here.
     let _ = stream.try_write(&OVER_CAP);
-    drop(stream);
+    // Closing with the client's request unread would reset the connection and could destroy
+    // the 503 before the client reads it; so a few refusals at a time read and drop the
+    // request briefly first (a bounded number, since each still holds a descriptor).
+    let Ok(permit) = lingering.clone().try_acquire_owned() else {
+        return;
+    };
+    tokio::spawn(async move {
+        let _permit = permit;
+        let mut stream = stream;
+        let mut buf = [0u8; 4096];
+        let mut read = 0;
+        let _ = tokio::time::timeout(REFUSAL_LINGER, async {
+            use tokio::io::{AsyncReadExt, AsyncWriteExt};
+            // FIN after the 503: the client sees the end of the answer, not a reset.
+            let _ = stream.shutdown().await;
+            while read < REFUSAL_LINGER_BYTES {
+                match stream.read(&mut buf).await {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => read += n,
+                }
+            }
+        })
+        .await;
+    });
 }
 
 /// Accept connections on `listener` and serve `router` on each under `limits`, until
@@ -472,6 +507,7 @@ pub async fn serve_connections(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> io::Result<()> {
     let cap = Arc::new(Semaphore::new(limits.max_connections));
+    let lingering = Arc::new(Semaphore::new(LINGERING_REFUSALS));
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut shutdown = std::pin::pin!(shutdown);
     let mut last_log = None;
@@ -499,7 +535,7 @@ pub async fn serve_connections(
             },
         };
         let Ok(permit) = cap.clone().try_acquire_owned() else {
-            refuse(stream, &mut last_log, limits.max_connections);
+            refuse(stream, &mut last_log, limits.max_connections, &lingering);
             continue;
         };
         let _ = stream.set_nodelay(true);

@@ -188,8 +188,14 @@ async fn the_connection_cap_refuses_quickly_and_serves_the_open_ones() {
         idle.push(TcpStream::connect(s.addr).await.unwrap());
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
-    // The fifth is answered 503 and closed at once.
+    // The fifth is answered 503 and closed at once, its request read and dropped first so
+    // that the answer is not lost to a reset.
     let mut fifth = TcpStream::connect(s.addr).await.unwrap();
+    fifth
+        .write_all(b"POST /enhance HTTP/1.1\r\nhost: x\r\ncontent-length: 5000\r\n\r\n")
+        .await
+        .unwrap();
+    fifth.write_all(&[7u8; 5000]).await.unwrap();
     let began = Instant::now();
     let (text, closed) = read_to_close(&mut fifth, Duration::from_secs(3)).await;
     assert!(text.starts_with("HTTP/1.1 503"), "{text}");
