@@ -97,6 +97,18 @@ impl Refine {
         }
     }
 
+    /// The one rule of the guide mask: given exactly when `refine=mask` (400 otherwise, naming
+    /// `part`, the mask's name where it was sent). Handlers call it before decoding a mask.
+    pub fn check_mask_given(self, given: bool, part: &str) -> Result<()> {
+        match (self, given) {
+            (Refine::Mask, false) => Err(Error::bad_parameter(NEEDS_MASK)),
+            (Refine::Guided | Refine::None, true) => Err(Error::bad_parameter(format!(
+                "a '{part}' part applies only with refine=mask"
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     /// `default_params` with the overrides a request gave.
     pub fn params(self, radius: Option<u32>, eps: Option<f32>) -> GuidedParams {
         let d = self.default_params();
@@ -202,13 +214,7 @@ impl DepthOptions {
     /// A mask exactly when `refine=mask` (400 otherwise): checked once the request's parts
     /// are read, and again where the map is refined.
     pub fn check_mask(&self) -> Result<()> {
-        match (self.refine, &self.mask) {
-            (Refine::Mask, None) => Err(Error::bad_parameter(NEEDS_MASK)),
-            (Refine::Guided | Refine::None, Some(_)) => {
-                Err(Error::bad_parameter("a mask applies only with refine=mask"))
-            }
-            _ => Ok(()),
-        }
+        self.refine.check_mask_given(self.mask.is_some(), "mask")
     }
 }
 

@@ -296,10 +296,8 @@ impl AsyncRead for Deadlined {
             return res;
         }
         this.timed_out = true;
-        let partial_head = kind == "header"
-            && (this.head_started.is_some()
-                || this.shared.phase.load(Ordering::Acquire) == AWAITING_FIRST);
-        if partial_head {
+        // A header deadline means a head is due (a new connection's, or one begun): answer it.
+        if kind == "header" {
             // Nothing of a response was written in this phase, so the whole 408 fits in the
             // socket's buffer; a client that reads nothing loses it, which costs nothing.
             let _ = this.inner.try_write(&REQUEST_TIMEOUT);

@@ -282,15 +282,11 @@ pub async fn depth(
         };
     let mut opts = opts;
     let services = state.services()?;
-    if mask_bytes.is_some() && opts.refine != Refine::Mask {
-        return Err(ApiError::bad_parameter(
-            "a 'mask' part applies only with refine=mask",
-        ));
-    }
+    // Refused before the mask is decoded.
+    opts.refine.check_mask_given(mask_bytes.is_some(), "mask")?;
     if let Some(m) = mask_bytes {
         opts.mask = Some(services.decode_guide_mask(m).await?);
     }
-    opts.check_mask()?;
     let points = points_of(
         q.points_frame.as_deref(),
         q.points_method.as_deref(),

@@ -380,15 +380,7 @@ pub async fn evaluate(
         ));
     }
     let refine = refine_of(&q)?;
-    match (refine, parts.contains_key("refine_mask")) {
-        (Refine::Mask, false) => return Err(ApiError::bad_parameter(crate::pipeline::NEEDS_MASK)),
-        (Refine::Guided | Refine::None, true) => {
-            return Err(ApiError::bad_parameter(
-                "a 'refine_mask' part applies only with refine=mask",
-            ));
-        }
-        _ => {}
-    }
+    refine.check_mask_given(parts.contains_key("refine_mask"), "refine_mask")?;
     let methods = match (&q.compare, &q.enhance) {
         (Some(list), _) => Some(methods_of(list)?),
         (None, Some(m)) => Some(vec![m.parse::<Method>().map_err(Error::from)?]),
