@@ -16,7 +16,9 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from PIL import Image, ImageDraw
+from PIL import Image
+
+from contact_sheet import contact_sheet
 
 FRAMES = ("0000", "0005", "0010")
 COLUMNS = ("raw", "fusion", "ancuti", "seathru (depth map)", "seathru (points)")
@@ -30,12 +32,9 @@ def main():
     ap.add_argument("-o", "--output", required=True)
     args = ap.parse_args()
     d = Path(args.flsea)
-    sheet = Image.new("RGB", (W * len(COLUMNS), H * len(FRAMES) + 18), (255, 255, 255))
-    draw = ImageDraw.Draw(sheet)
-    for k, title in enumerate(COLUMNS):
-        draw.text((W * k + 6, 3), title, fill=(0, 0, 0))
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for row, stem in enumerate(FRAMES):
+        for stem in FRAMES:
             rgb = d / "rgb" / f"{stem}.tiff"
             runs = [
                 ["--method", "fusion"],
@@ -49,9 +48,8 @@ def main():
                 out = Path(tmp, f"{stem}-{i}.png")
                 subprocess.run([args.aquadepth, "enhance", str(rgb), "-o", str(out), *extra], check=True)
                 tiles.append(Image.open(out).convert("RGB"))
-            for k, tile in enumerate(tiles):
-                sheet.paste(tile.resize((W, H), Image.LANCZOS), (W * k, 18 + H * row))
-    sheet.save(args.output, quality=82)
+            rows.append(tiles)
+    contact_sheet(COLUMNS, rows, W, H).save(args.output, quality=82)
 
 
 if __name__ == "__main__":
