@@ -307,6 +307,33 @@ impl AsyncRead for Deadlined {
     }
 }
 
+impl Deadlined {
+    /// The send deadline over one write attempt: armed when the socket cannot take bytes,
+    /// cleared when it takes some, an error once it has waited `send_timeout`.
+    fn timed_write(
+        &mut self,
+        cx: &mut Context<'_>,
+        res: Poll<io::Result<usize>>,
+    ) -> Poll<io::Result<usize>> {
+        if res.is_ready() {
+            self.write_timer = None;
+            return res;
+        }
+        let send = self.limits.send_timeout;
+        let timer = self
+            .write_timer
+            .get_or_insert_with(|| Box::pin(tokio::time::sleep(send)));
+        if timer.as_mut().poll(cx).is_ready() {
+            metrics::counter!(TIMEOUTS, "kind" => "send").increment(1);
+            return Poll::Ready(Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "the client read nothing within the send deadline",
+            )));
+        }
+        Poll::Pending
+    }
+}
+
 impl AsyncWrite for Deadlined {
     fn poll_write(
         mut self: Pin<&mut Self>,
@@ -314,26 +341,8 @@ impl AsyncWrite for Deadlined {
         data: &[u8],
     ) -> Poll<io::Result<usize>> {
         let this = &mut *self;
-        match Pin::new(&mut this.inner).poll_write(cx, data) {
-            Poll::Pending => {
-                let send = this.limits.send_timeout;
-                let timer = this
-                    .write_timer
-                    .get_or_insert_with(|| Box::pin(tokio::time::sleep(send)));
-                if timer.as_mut().poll(cx).is_ready() {
-                    metrics::counter!(TIMEOUTS, "kind" => "send").increment(1);
-                    return Poll::Ready(Err(io::Error::new(
-                        io::ErrorKind::TimedOut,
-                        "the client read nothing within the send deadline",
-                    )));
-                }
-                Poll::Pending
-            }
-            ready => {
-                this.write_timer = None;
-                ready
-            }
-        }
+        let res = Pin::new(&mut this.inner).poll_write(cx, data);
+        this.timed_write(cx, res)
     }
 
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
@@ -344,17 +353,20 @@ impl AsyncWrite for Deadlined {
         Pin::new(&mut self.inner).poll_shutdown(cx)
     }
 
+    // Vectored as the socket is, so hyper writes a response's head and body chunks in one
+    // call instead of copying them into one buffer first.
     fn poll_write_vectored(
-        self: Pin<&mut Self>,
+        mut self: Pin<&mut Self>,
         cx: &mut Context<'_>,
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
-        // Through `poll_write`'s deadline: the first non-empty slice.
-        let first = bufs
-            .iter()
-            .find(|b| !b.is_empty())
-            .map_or(&[][..], |b| &b[..]);
-        self.poll_write(cx, first)
+        let this = &mut *self;
+        let res = Pin::new(&mut this.inner).poll_write_vectored(cx, bufs);
+        this.timed_write(cx, res)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
     }
 }
 
