@@ -79,11 +79,12 @@ FROM ${RUNTIME_IMAGE} AS runtime
 # cpu, or cuda,cpu in the GPU image (docs/engine.md, "Execution providers").
 ARG EXECUTION_PROVIDERS=cpu
 # curl is the HEALTHCHECK client (the binary has no health subcommand); libstdc++6 is what
-# libonnxruntime links beyond glibc (already in the slim image; named so that it stays).
+# libonnxruntime links beyond glibc (already in the slim image; named so that it stays);
+# ffmpeg decodes the live camera sources (`--source`, docs/http.md).
 # Versions are not pinned: the base image's suite pins the release, and rebuilding picks up
 # Debian's security fixes (see .hadolint.yaml).
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends curl libstdc++6 \
+    && apt-get install -y --no-install-recommends curl libstdc++6 ffmpeg \
     && rm -rf /var/lib/apt/lists/*
 # A fixed numeric UID/GID, so that Kubernetes' runAsNonRoot can verify it (k8s/deployment.yaml
 # uses the same 10001).

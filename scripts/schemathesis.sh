@@ -59,11 +59,13 @@ for _ in $(seq 1 300); do
 done
 
 # Cross-parameter rules that JSON Schema cannot state: scripts/schemathesis_hooks.py.
-# /stream is a WebSocket (an HTTP client cannot speak it); tests/server/http_stream.rs covers it.
+# /stream and /sources/{name}/watch are WebSockets (an HTTP client cannot speak them);
+# tests/server/http_stream.rs and http_sources.rs cover them.
 set +e
 SCHEMATHESIS_HOOKS=schemathesis_hooks PYTHONPATH="scripts${PYTHONPATH:+:$PYTHONPATH}" \
 "$VENV/bin/st" run "http://127.0.0.1:$port/openapi.json" \
     --exclude-path /stream \
+    --exclude-path '/sources/{name}/watch' \
     --header "Authorization: Bearer $key" \
     --checks all \
     --exclude-checks positive_data_acceptance \

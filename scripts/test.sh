@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite, on a fresh machine: installs what is missing (ONNX Runtime from the
 # onnxruntime wheel, cargo-nextest, the deployment linters, schemathesis, Debian's chromium
-# and chromium-driver for the console's browser test), then runs every test and prints the
-# test runner's summary.
+# and chromium-driver for the console's browser test, Debian's ffmpeg for the live-source
+# tests), then runs every test and prints the test runner's summary.
 # Order: one Rust build of every target, linted by clippy as it compiles (below), with the
 # installs and the deployment linters running beside it (they wait on the network, not the
 # CPU); schemathesis against a live server (the binary the build just made); every Rust test
@@ -25,8 +25,9 @@ install_browser() {
         DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq chromium chromium-driver
     fi
 }
-echo "test.sh: installing chromium, the deployment linters and schemathesis beside the build"
-install_browser >"$logs/browser.log" 2>&1 &
+echo "test.sh: installing chromium, ffmpeg, the deployment linters and schemathesis beside the build"
+# One apt-get at a time (dpkg's lock): the browser, then ffmpeg for tests/server/http_sources.rs.
+{ install_browser && scripts/install-ffmpeg.sh; } >"$logs/browser.log" 2>&1 &
 browser=$!
 # Deployment files: hadolint, yamllint and Kubernetes schema validation (no Docker engine needed).
 scripts/check-deploy.sh >"$logs/deploy.log" 2>&1 &

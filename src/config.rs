@@ -130,6 +130,24 @@ pub struct ServeConfig {
     /// models, logs and the pools (see `http::conn::default_max_connections`).
     #[arg(long, env = "AQUADEPTH_MAX_CONNECTIONS")]
     pub max_connections: Option<usize>,
+
+    /// A live camera source the service pulls itself through ffmpeg:
+    /// `NAME=URL[,mode=depth|enhance][,fps=N][,method=M][,model=M][,width=N][,loop=true]`,
+    /// repeatable (in the variable, `;` between sources). URL is anything ffmpeg opens:
+    /// `udp://0.0.0.0:5600` (MPEG-TS), `rtp://0.0.0.0:5600` (RTP/H.264), `rtsp://…`,
+    /// `/dev/video0`, a file. Watched at `GET /sources/{name}/watch` (docs/http.md, "Live
+    /// camera sources").
+    #[arg(long = "source", env = "AQUADEPTH_SOURCES", value_delimiter = ';', value_parser = crate::source::parse_source)]
+    pub sources: Vec<crate::source::SourceSpec>,
+
+    /// The ffmpeg program of the sources (a path, or a name looked up on PATH).
+    #[arg(long, env = "AQUADEPTH_FFMPEG", default_value = "ffmpeg")]
+    pub ffmpeg: PathBuf,
+
+    /// Seconds without a frame before a source is `stalled`; after twice this its ffmpeg is
+    /// restarted.
+    #[arg(long, env = "AQUADEPTH_SOURCE_STALL_S", default_value_t = 5.0)]
+    pub source_stall_s: f64,
 }
 
 fn parse_providers(s: &str) -> Result<crate::engine::providers::ProviderList, String> {

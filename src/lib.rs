@@ -22,5 +22,6 @@ pub mod memory;
 pub mod names;
 pub mod pipeline;
 pub mod restore;
+pub mod source;
 
 pub use error::ErrorKind;

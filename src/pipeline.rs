@@ -486,8 +486,9 @@ impl Services {
         Instant::now() + self.queue_timeout
     }
 
-    /// Run `f` on the CPU pool; returns its value and how long it waited in the queue.
-    async fn on_cpu<T: Send + 'static>(
+    /// Run `f` on the CPU pool under the queue timeout; returns its value and how long it
+    /// waited in the queue.
+    pub async fn on_cpu<T: Send + 'static>(
         &self,
         f: impl FnOnce() -> Result<T> + Send + 'static,
     ) -> Result<(T, Duration)> {
@@ -556,6 +557,33 @@ impl Services {
             })
             .await?;
         Ok(out)
+    }
+
+    /// Enhance an already decoded frame (a live source's frames come decoded from ffmpeg):
+    /// one CPU-pool job, as `POST /enhance` without the codecs.
+    pub async fn enhance_decoded(
+        &self,
+        img: Arc<RgbImage>,
+        params: EnhanceParams,
+    ) -> Result<(RgbImage, Timings)> {
+        params.validate()?;
+        let (out, queue) = self
+            .on_cpu(move || {
+                let t = Instant::now();
+                let img = Arc::unwrap_or_clone(img);
+                let out = enhance_image(img, &params)?;
+                Ok((out, t.elapsed()))
+            })
+            .await?;
+        let (img, enhance) = out;
+        Ok((
+            img,
+            Timings {
+                enhance,
+                queue,
+                ..Timings::default()
+            },
+        ))
     }
 
     /// `POST /enhance?method=seathru`: decode → range map → fit → apply → encode, one CPU-pool

@@ -35,6 +35,7 @@ fn init_logging(format: LogFormat) {
 pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
     init_logging(cfg.log_format);
     http::conn::Limits::check(&cfg).map_err(super::UsageError)?;
+    crate::source::check_config(&cfg.sources, cfg.source_stall_s).map_err(super::UsageError)?;
     let keys = match &cfg.api_keys_file {
         Some(path) => Some(ApiKeys::load(path)?),
         None => None,

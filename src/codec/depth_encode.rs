@@ -170,9 +170,31 @@ fn colormap(map: &DepthMap, meta: &DepthMeta) -> Result<Vec<u8>, CodecError> {
     )
 }
 
+/// The map as an inferno RGB image over its own finite min..max, as the `colormap` encoding
+/// draws it (for viewers that get frames as PNG or JPEG).
+pub fn colormap_rgb(map: &DepthMap) -> image::RgbImage {
+    let lut = inferno_lut();
+    let (lo, hi) = map.finite_range().unwrap_or((0.0, 0.0));
+    let idx = colormap_indices(&map.data, lo, hi);
+    let mut data = Vec::with_capacity(idx.len() * 3);
+    for &i in &idx {
+        data.extend_from_slice(&lut[usize::from(i)]);
+    }
+    image::RgbImage::from_raw(map.width, map.height, data).expect("3 bytes a pixel")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn colormap_rgb_draws_what_the_colormap_encoding_draws() {
+        let data: Vec<f32> = (0..48).map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.3 }).collect();
+        let map = DepthMap::new(8, 6, data);
+        let png = colormap(&map, &DepthMeta::inverse_relative("test", 4.0)).unwrap();
+        let decoded = image::load_from_memory(&png).unwrap().to_rgb8();
+        assert_eq!(colormap_rgb(&map), decoded);
+    }
 
     #[test]
     fn fast_rounding_is_round_ties_even() {

@@ -56,7 +56,7 @@ mod sniff;
 mod tiff_lzw;
 mod webp_lossy;
 
-pub use depth_encode::{EXR_ENCODING, png16_level, png16_scale};
+pub use depth_encode::{EXR_ENCODING, colormap_rgb, png16_level, png16_scale};
 pub use encode::JPEG_QUALITY;
 pub use meta::{DepthMeta, METRIC_PNG16_METRES_PER_COUNT, Png16Scale, StoredMeta};
 

@@ -108,13 +108,23 @@ fn bearer_token(req: &Request) -> Option<&[u8]> {
     (!token.is_empty()).then_some(token)
 }
 
-/// The `access_token` query parameter of a `/stream` handshake, percent-decoded.
+/// WebSocket handshakes, whose browser clients cannot send headers: `/stream` and
+/// `/sources/{name}/watch`.
+fn takes_query_token(path: &str) -> bool {
+    path == QUERY_TOKEN_PATH
+        || path
+            .strip_prefix("/sources/")
+            .and_then(|p| p.strip_suffix("/watch"))
+            .is_some_and(|name| !name.is_empty() && !name.contains('/'))
+}
+
+/// The `access_token` query parameter of a WebSocket handshake, percent-decoded.
 fn query_token(req: &Request) -> Option<Vec<u8>> {
     #[derive(serde::Deserialize)]
     struct TokenQuery {
         access_token: Option<String>,
     }
-    if req.uri().path() != QUERY_TOKEN_PATH {
+    if !takes_query_token(req.uri().path()) {
         return None;
     }
     let q = axum::extract::Query::<TokenQuery>::try_from_uri(req.uri()).ok()?;

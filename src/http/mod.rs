@@ -44,6 +44,7 @@ pub mod models;
 pub mod openapi;
 pub mod problem;
 pub mod shutdown;
+pub mod sources;
 pub mod state;
 pub mod stream;
 
@@ -62,6 +63,9 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("GET", "/openapi.json"),
     ("GET", "/docs"),
     ("GET", "/stream"),
+    ("GET", "/sources"),
+    ("GET", "/sources/{name}"),
+    ("GET", "/sources/{name}/watch"),
     ("GET", "/"),
 ];
 
@@ -78,6 +82,7 @@ pub fn routes(state: &AppState) -> Router<AppState> {
         .route("/depth", post(depth::depth))
         .route("/evaluate", post(evaluate::evaluate))
         .route("/stream", get(stream::stream))
+        .route("/sources/{name}/watch", get(sources::watch))
         .route_layer(from_fn_with_state(state.clone(), budget::admit_body))
         .route_layer(from_fn_with_state(
             state.clone(),
@@ -86,6 +91,8 @@ pub fn routes(state: &AppState) -> Router<AppState> {
     work.merge(console::routes())
         .route("/healthz", get(health::healthz))
         .route("/models", get(models::models))
+        .route("/sources", get(sources::list))
+        .route("/sources/{name}", get(sources::one))
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(metrics::metrics_handler))
         .route("/openapi.json", get(openapi::openapi_json))
@@ -144,6 +151,22 @@ pub async fn serve_router(
         let _ = began_tx.send(Instant::now());
     };
     let limits = *state.conn_limits();
+    // Live camera sources run beside the server: ffmpeg starts now, processing once the
+    // models are loaded; draining stops them (every ffmpeg killed and reaped).
+    let sources = {
+        let state = state.clone();
+        let stop = tokio_util::sync::CancellationToken::new();
+        let stopper = stop.clone();
+        let draining = state.draining();
+        tokio::spawn(async move {
+            draining.await;
+            stopper.cancel();
+        });
+        tokio::spawn(async move {
+            let hub = state.sources().clone();
+            hub.run(state.services_installed(), stop).await;
+        })
+    };
     let server = conn::serve_connections(listener, router, limits, signal);
     // Upgraded `/stream` connections are not followed by axum's graceful shutdown: they close
     // themselves once draining starts (after their frame in work), and are waited for here.
@@ -151,6 +174,7 @@ pub async fn serve_router(
     let server = async move {
         let res = server.await;
         streams_state.streams_closed().await;
+        let _ = sources.await;
         res
     };
     let deadline = async move {

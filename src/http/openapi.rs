@@ -102,6 +102,9 @@ pub const SECURITY_SCHEME: &str = "bearer";
         super::depth::depth,
         super::evaluate::evaluate,
         super::stream::stream,
+        super::sources::list,
+        super::sources::one,
+        super::sources::watch,
         super::health::healthz,
         super::health::readyz,
         super::models::models,
@@ -122,10 +125,15 @@ pub const SECURITY_SCHEME: &str = "bearer";
         super::depth::PointsMethodName,
         super::evaluate_enhance::KindName,
         super::evaluate_enhance::EnhanceQuality,
+        super::sources::SourceList,
+        crate::source::SourceStatus,
+        crate::source::SourceState,
+        crate::source::SourceMode,
     )),
     modifiers(&CommonResponses),
     tags(
         (name = "inference", description = "Enhancement, depth estimation and evaluation"),
+        (name = "sources", description = "Live camera feeds the service pulls itself (serve --source), and viewers of them"),
         (name = "operations", description = "Health, readiness, models, metrics and API description"),
     )
 )]
@@ -138,6 +146,8 @@ fn error_statuses(path: &str) -> &'static [u16] {
         "/depth" | "/evaluate" => &[400, 401, 404, 413, 415, 422, 500, 503, 504],
         "/healthz" | "/readyz" | "/" => &[],
         "/stream" => &[400, 401, 404, 503],
+        "/sources/{name}" => &[401, 404],
+        "/sources/{name}/watch" => &[400, 401, 404, 503],
         _ => &[401],
     }
 }
@@ -150,7 +160,7 @@ fn error_description(status: u16) -> &'static str {
         401 => {
             "Missing or invalid API key (only when keys are configured); carries `WWW-Authenticate: Bearer`"
         }
-        404 => "Unknown model",
+        404 => "Unknown model (or, under `/sources`, unknown source)",
         413 => "Request body over the limit (`--max-body-bytes`)",
         415 => "Not a supported image or depth file (or an unsupported `Content-Type`)",
         422 => {

@@ -60,6 +60,8 @@ struct Inner {
     draining: tokio_util::sync::CancellationToken,
     /// How many `/stream` connections are open; the server waits for zero before it returns.
     streams: tokio::sync::watch::Sender<usize>,
+    /// The live camera sources (`--source`), run by [`super::serve_router`].
+    sources: Arc<crate::source::SourceHub>,
 }
 
 /// Cheap to clone; handed to every handler.
@@ -73,6 +75,14 @@ impl AppState {
     /// the server can listen (and answer `/healthz`, and `/readyz` with 503) while models
     /// load; [`AppState::install`] then makes it ready.
     pub fn new(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+        let sources = Arc::new(crate::source::SourceHub::new(
+            &config.sources,
+            crate::source::HubSettings {
+                ffmpeg: config.ffmpeg.clone(),
+                stall_after: Duration::from_secs_f64(config.source_stall_s.clamp(0.05, 1e6)),
+                max_pixels: config.max_pixels,
+            },
+        ));
         AppState {
             inner: Arc::new(Inner {
                 services: OnceLock::new(),
@@ -85,6 +95,7 @@ impl AppState {
                 started: Instant::now(),
                 draining: tokio_util::sync::CancellationToken::new(),
                 streams: tokio::sync::watch::Sender::new(0),
+                sources,
             }),
         }
     }
@@ -198,6 +209,24 @@ impl AppState {
 
     pub fn is_draining(&self) -> bool {
         self.phase() == Phase::Draining
+    }
+
+    /// The live camera sources.
+    pub fn sources(&self) -> &Arc<crate::source::SourceHub> {
+        &self.inner.sources
+    }
+
+    /// Resolves with the services once they are installed (`None` if draining starts first).
+    pub async fn services_installed(&self) -> Option<Services> {
+        loop {
+            if let Some(s) = self.loaded() {
+                return Some(s.clone());
+            }
+            if self.is_draining() {
+                return None;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
     }
 
     pub fn metrics(&self) -> &PrometheusHandle {

@@ -18,6 +18,7 @@ mod http_quality;
 mod http_seathru;
 mod http_shutdown;
 mod http_slow;
+mod http_sources;
 mod http_stream;
 mod http_support;
 mod http_uploads;

@@ -1,0 +1,493 @@
+//! The `ffmpeg` subprocess behind a live source (the server's `--source`) and behind
+//! `aquadepth client stream --input URL`: it reads any input ffmpeg knows and writes every
+//! decoded video frame to its stdout as a binary PPM — `P6 W H 255` and W·H·3 bytes of RGB.
+//!
+//! PPM is raw RGB with its size in front, so nothing has to probe the feed first, a feed that
+//! changes resolution mid-stream just works, and ffmpeg's log is never parsed: it runs with
+//! `-loglevel error`, and its last stderr lines are kept only as the error a source reports.
+//! The reader here reads the pipe as fast as ffmpeg writes it, so ffmpeg never waits on the
+//! service; what is done with a frame (the latest one wins) is the caller's business.
+//!
+//! How a URL is opened (the arguments are in [`ffmpeg_args`]):
+//! - `udp://HOST:PORT` — MPEG-TS over UDP (ffmpeg detects the container);
+//! - `rtp://HOST:PORT` — RTP/H.264 (payload type 96, what BlueOS and GStreamer's `rtph264pay`
+//!   send): ffmpeg needs an SDP description for that, written here to a temporary file;
+//! - `rtsp://…` — over TCP (`-rtsp_transport tcp`: no lost packets on a lossy tether);
+//! - `/dev/videoN` — a V4L2 camera;
+//! - anything else ffmpeg opens (a file at its own rate, `-re`; looped with `loop=true`).
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+
+use image::RgbImage;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, BufReader};
+use tokio::process::{Child, ChildStdout, Command};
+
+/// How many of ffmpeg's last stderr lines are kept for the error a source reports.
+const KEPT_ERROR_LINES: usize = 4;
+
+/// RTP payload type assumed for `rtp://` inputs (the dynamic type BlueOS and GStreamer use).
+pub const RTP_PAYLOAD_TYPE: u8 = 96;
+
+/// What ffmpeg is asked to read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FeedInput {
+    /// A URL or a path ffmpeg opens.
+    pub url: String,
+    /// A file is read again from its start at its end (`-stream_loop -1`).
+    pub looped: bool,
+    /// Scale frames to this width (height keeps the aspect ratio, rounded to even) before
+    /// they reach the pipe: a 4K camera need not cost 4K of memory and CPU per frame.
+    pub width: Option<u32>,
+}
+
+/// The kind of input a URL names, which decides ffmpeg's input options.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    Udp,
+    Rtp,
+    Rtsp,
+    Device,
+    File,
+    /// Another protocol ffmpeg knows (`http://`, `srt://`, `tcp://`, …), passed as it is.
+    Other,
+}
+
+impl InputKind {
+    pub fn of(url: &str) -> InputKind {
+        let scheme = url.split_once("://").map(|(s, _)| s.to_ascii_lowercase());
+        match scheme.as_deref() {
+            Some("udp") => InputKind::Udp,
+            Some("rtp") => InputKind::Rtp,
+            Some("rtsp") | Some("rtsps") => InputKind::Rtsp,
+            Some("file") => InputKind::File,
+            Some(_) => InputKind::Other,
+            None if url.starts_with("/dev/video") => InputKind::Device,
+            None => InputKind::File,
+        }
+    }
+
+    /// A live feed, as opposed to a file that has an end.
+    pub fn is_live(self) -> bool {
+        !matches!(self, InputKind::File)
+    }
+}
+
+/// Why a feed gave no frame.
+#[derive(Debug, thiserror::Error)]
+pub enum FeedError {
+    #[error(
+        "ffmpeg is not installed ('{}' not found): install Debian's ffmpeg package, e.g. scripts/install-ffmpeg.sh",
+        path.display()
+    )]
+    NotInstalled { path: PathBuf },
+    #[error("cannot start ffmpeg ({}): {source}", path.display())]
+    Spawn {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Input(String),
+    #[error("ffmpeg wrote a frame this reader cannot use: {0}")]
+    BadFrame(String),
+    #[error("reading ffmpeg's output: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// An `rtp://HOST:PORT` input as the SDP text ffmpeg needs to receive it.
+fn rtp_sdp(url: &str) -> Result<String, FeedError> {
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
+    let hostport = rest.split(['/', '?']).next().unwrap_or("");
+    let (host, port) = hostport.rsplit_once(':').ok_or_else(|| {
+        FeedError::Input(format!("'{url}': an rtp:// input needs a port (rtp://0.0.0.0:5600)"))
+    })?;
+    let port: u16 = port
+        .parse()
+        .map_err(|_| FeedError::Input(format!("'{url}': '{port}' is not a port number")))?;
+    let host = if host.is_empty() || host == "@" {
+        "0.0.0.0"
+    } else {
+        host
+    };
+    let family = if host.contains(':') { "IP6" } else { "IP4" };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    Ok(format!(
+        "v=0\r\no=- 0 0 IN {family} {host}\r\ns=aquadepth\r\nc=IN {family} {host}\r\nt=0 0\r\n\
+         m=video {port} RTP/AVP {pt}\r\na=rtpmap:{pt} H264/90000\r\n",
+        pt = RTP_PAYLOAD_TYPE
+    ))
+}
+
+/// ffmpeg's arguments for `input`; `sdp` is the description file of an `rtp://` input.
+pub fn ffmpeg_args(input: &FeedInput, sdp: Option<&Path>) -> Vec<String> {
+    let mut a: Vec<String> = ["-hide_banner", "-nostdin", "-loglevel", "error"]
+        .map(String::from)
+        .to_vec();
+    let kind = InputKind::of(&input.url);
+    let source = match (kind, sdp) {
+        (InputKind::Rtp, Some(sdp)) => {
+            a.extend(["-protocol_whitelist", "file,udp,rtp"].map(String::from));
+            sdp.display().to_string()
+        }
+        _ => input.url.clone(),
+    };
+    if matches!(kind, InputKind::Udp | InputKind::Rtp | InputKind::Rtsp | InputKind::Other) {
+        // ffmpeg's default probe reads 5 s of a feed before the first frame comes out; half a
+        // second and 32 KiB identify an H.264 stream (measured: first frame after about
+        // 1.2 s instead of over 5 s, on a 10 fps MPEG-TS test pattern over UDP).
+        a.extend(["-probesize", "32768", "-analyzeduration", "500000"].map(String::from));
+    }
+    match kind {
+        InputKind::Rtsp => a.extend(["-rtsp_transport", "tcp"].map(String::from)),
+        InputKind::Device => a.extend(["-f", "v4l2"].map(String::from)),
+        InputKind::File => {
+            // A recording plays at its own frame rate, as a camera would.
+            a.push("-re".into());
+            if input.looped {
+                a.extend(["-stream_loop", "-1"].map(String::from));
+            }
+        }
+        _ => {}
+    }
+    a.extend(["-i".into(), source]);
+    a.extend(["-map", "0:v:0", "-an", "-sn", "-dn"].map(String::from));
+    if let Some(w) = input.width {
+        a.extend(["-vf".into(), format!("scale={w}:-2")]);
+    }
+    a.extend(["-f", "image2pipe", "-c:v", "ppm", "-pix_fmt", "rgb24", "pipe:1"].map(String::from));
+    a
+}
+
+/// A running ffmpeg and the reader of its frames. Dropping it kills the subprocess.
+pub struct Decoder {
+    child: Child,
+    frames: Option<Frames>,
+    errors: Arc<Mutex<VecDeque<String>>>,
+    /// The SDP file of an `rtp://` input, removed with the decoder.
+    _sdp: Option<tempfile::TempPath>,
+}
+
+impl Decoder {
+    /// Start `ffmpeg` (a path or a name on PATH) on `input`. Frames larger than `max_pixels`
+    /// are refused as the decoder limits of uploads are.
+    pub fn spawn(ffmpeg: &Path, input: &FeedInput, max_pixels: u64) -> Result<Decoder, FeedError> {
+        let sdp = match InputKind::of(&input.url) {
+            InputKind::Rtp => {
+                let text = rtp_sdp(&input.url)?;
+                let mut f = tempfile::Builder::new()
+                    .prefix("aquadepth-rtp-")
+                    .suffix(".sdp")
+                    .tempfile()?;
+                std::io::Write::write_all(&mut f, text.as_bytes())?;
+                Some(f.into_temp_path())
+            }
+            _ => None,
+        };
+        if input.looped && InputKind::of(&input.url).is_live() {
+            return Err(FeedError::Input(format!(
+                "'{}': loop=true is for files, not live feeds",
+                input.url
+            )));
+        }
+        let mut cmd = Command::new(ffmpeg);
+        cmd.args(ffmpeg_args(input, sdp.as_deref()))
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .kill_on_drop(true);
+        let mut child = cmd.spawn().map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => FeedError::NotInstalled {
+                path: ffmpeg.to_owned(),
+            },
+            _ => FeedError::Spawn {
+                path: ffmpeg.to_owned(),
+                source: e,
+            },
+        })?;
+        let out = child.stdout.take().expect("stdout is piped");
+        let err = child.stderr.take().expect("stderr is piped");
+        let errors = Arc::new(Mutex::new(VecDeque::new()));
+        {
+            let errors = errors.clone();
+            tokio::spawn(async move {
+                let mut lines = BufReader::new(err).lines();
+                while let Ok(Some(line)) = lines.next_line().await {
+                    let line = without_addresses(line.trim());
+                    if line.is_empty() {
+                        continue;
+                    }
+                    let mut e = errors.lock().expect("not poisoned");
+                    if e.len() == KEPT_ERROR_LINES {
+                        e.pop_front();
+                    }
+                    e.push_back(line);
+                }
+            });
+        }
+        Ok(Decoder {
+            child,
+            frames: Some(Frames {
+                out: BufReader::with_capacity(1 << 20, out),
+                max_pixels,
+            }),
+            errors,
+            _sdp: sdp,
+        })
+    }
+
+    /// The reader of ffmpeg's frames, to be read in a task of its own (a frame read is not
+    /// cancel-safe: part of a frame read and dropped would shift every later one). `None`
+    /// once taken.
+    pub fn frames(&mut self) -> Option<Frames> {
+        self.frames.take()
+    }
+
+    /// ffmpeg's last error lines (two at most, joined), if it wrote any.
+    pub fn last_error(&self) -> Option<String> {
+        let e = self.errors.lock().expect("not poisoned");
+        let lines: Vec<&str> = e.iter().rev().take(2).rev().map(String::as_str).collect();
+        (!lines.is_empty()).then(|| lines.join(" / "))
+    }
+
+    /// Kill ffmpeg (if it still runs) and reap it; returns why it ended: its last error line,
+    /// else its exit status when that was a failure.
+    pub async fn stop(mut self) -> Option<String> {
+        let exited = self.child.try_wait().ok().flatten();
+        if exited.is_none() {
+            let _ = self.child.start_kill();
+        }
+        let _ = self.child.wait().await;
+        // Let the stderr reader take the last lines ffmpeg wrote before it exited.
+        tokio::task::yield_now().await;
+        self.last_error().or_else(|| {
+            exited
+                .filter(|s| !s.success())
+                .map(|s| format!("ffmpeg exited with {s}"))
+        })
+    }
+
+    /// Wait for ffmpeg to exit by itself (after its output ended) for at most `limit`, then
+    /// [`Decoder::stop`] it.
+    pub async fn finish(mut self, limit: std::time::Duration) -> Option<String> {
+        let _ = tokio::time::timeout(limit, self.child.wait()).await;
+        // stderr is read by its own task: give it the moment it needs to drain.
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        self.stop().await
+    }
+}
+
+/// `[h264 @ 0x55d0c1a2b3c0] no frame!` → `[h264] no frame!`: the address means nothing to
+/// an operator and would make every report of the same error look different.
+fn without_addresses(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut rest = line;
+    while let Some(at) = rest.find(" @ 0x") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 5..];
+        let hex = after.bytes().take_while(u8::is_ascii_hexdigit).count();
+        rest = &after[hex..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// ffmpeg's stdout, frame by frame.
+pub struct Frames {
+    out: BufReader<ChildStdout>,
+    max_pixels: u64,
+}
+
+impl Frames {
+    /// The next frame; `None` when ffmpeg closed its output (the feed ended or ffmpeg exited).
+    pub async fn next(&mut self) -> Result<Option<RgbImage>, FeedError> {
+        read_ppm(&mut self.out, self.max_pixels).await
+    }
+}
+
+/// Read one ASCII unsigned number of a PPM header, skipping whitespace and `#` comments.
+async fn header_number<R: tokio::io::AsyncBufRead + Unpin>(r: &mut R) -> Result<u64, FeedError> {
+    let mut value: Option<u64> = None;
+    loop {
+        let b = r.read_u8().await?;
+        match b {
+            b'0'..=b'9' => {
+                let v = value.unwrap_or(0) * 10 + u64::from(b - b'0');
+                if v > u64::from(u32::MAX) {
+                    return Err(FeedError::BadFrame("a PPM header number overflows".into()));
+                }
+                value = Some(v);
+            }
+            b'#' if value.is_none() => {
+                let mut skipped = Vec::new();
+                r.read_until(b'\n', &mut skipped).await?;
+            }
+            b' ' | b'\t' | b'\n' | b'\r' | 0x0b | 0x0c => {
+                if let Some(v) = value {
+                    return Ok(v);
+                }
+            }
+            other => {
+                return Err(FeedError::BadFrame(format!(
+                    "byte 0x{other:02x} in a PPM header"
+                )));
+            }
+        }
+    }
+}
+
+/// One binary PPM frame (`P6`, max value 255) from `r`; `None` at a clean end of stream.
+pub async fn read_ppm<R: tokio::io::AsyncBufRead + Unpin>(
+    r: &mut R,
+    max_pixels: u64,
+) -> Result<Option<RgbImage>, FeedError> {
+    if r.fill_buf().await?.is_empty() {
+        return Ok(None);
+    }
+    let mut magic = [0u8; 2];
+    r.read_exact(&mut magic).await?;
+    if &magic != b"P6" {
+        return Err(FeedError::BadFrame(format!(
+            "expected a binary PPM (P6), got {magic:02x?}"
+        )));
+    }
+    let width = header_number(r).await?;
+    let height = header_number(r).await?;
+    let maxval = header_number(r).await?;
+    if maxval != 255 {
+        return Err(FeedError::BadFrame(format!(
+            "PPM max value {maxval}, expected 255 (rgb24)"
+        )));
+    }
+    if width == 0 || height == 0 {
+        return Err(FeedError::BadFrame(format!("a {width}×{height} frame")));
+    }
+    if width * height > max_pixels {
+        return Err(FeedError::BadFrame(format!(
+            "a {width}×{height} frame is over the limit of {max_pixels} pixels \
+             (--max-pixels; a source can scale its frames down with width=N)"
+        )));
+    }
+    let mut data = vec![0u8; (width * height * 3) as usize];
+    r.read_exact(&mut data).await?;
+    Ok(RgbImage::from_raw(width as u32, height as u32, data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ppm(w: u32, h: u32, header: &str) -> Vec<u8> {
+        let mut v = header.as_bytes().to_vec();
+        v.extend((0..w * h * 3).map(|i| (i % 251) as u8));
+        v
+    }
+
+    #[tokio::test]
+    async fn reads_consecutive_frames_and_a_clean_end() {
+        let mut bytes = ppm(3, 2, "P6\n3 2\n255\n");
+        bytes.extend(ppm(1, 1, "P6 # a comment\n1\t1 255 "));
+        let mut r = BufReader::new(&bytes[..]);
+        let a = read_ppm(&mut r, 100).await.unwrap().unwrap();
+        assert_eq!(a.dimensions(), (3, 2));
+        assert_eq!(a.get_pixel(1, 0).0, [3, 4, 5]);
+        let b = read_ppm(&mut r, 100).await.unwrap().unwrap();
+        assert_eq!(b.dimensions(), (1, 1));
+        assert!(read_ppm(&mut r, 100).await.unwrap().is_none());
+    }
+
+    #[tokio::test]
+    async fn refuses_what_is_not_an_rgb24_frame() {
+        for (bytes, want) in [
+            (b"P5\n1 1\n255\n\0".to_vec(), "P6"),
+            (b"P6\n1 1\n65535\n\0\0\0\0\0\0".to_vec(), "max value"),
+            (ppm(20, 20, "P6\n20 20\n255\n"), "over the limit"),
+            (b"P6\n0 4\n255\n".to_vec(), "0×4"),
+            (b"P6\nx".to_vec(), "0x78"),
+        ] {
+            let mut r = BufReader::new(&bytes[..]);
+            let e = read_ppm(&mut r, 100).await.unwrap_err().to_string();
+            assert!(e.contains(want), "{e}");
+        }
+        // a frame cut short is an I/O error, not a short image
+        let bytes = b"P6\n2 2\n255\n\x01\x02".to_vec();
+        let mut r = BufReader::new(&bytes[..]);
+        assert!(matches!(read_ppm(&mut r, 100).await, Err(FeedError::Io(_))));
+    }
+
+    #[test]
+    fn kinds_and_arguments() {
+        assert_eq!(InputKind::of("udp://127.0.0.1:5600"), InputKind::Udp);
+        assert_eq!(InputKind::of("RTSP://cam/stream"), InputKind::Rtsp);
+        assert_eq!(InputKind::of("rtp://0.0.0.0:5600"), InputKind::Rtp);
+        assert_eq!(InputKind::of("/dev/video0"), InputKind::Device);
+        assert_eq!(InputKind::of("dive.mp4"), InputKind::File);
+        assert_eq!(InputKind::of("srt://host:9000"), InputKind::Other);
+
+        let file = FeedInput {
+            url: "dive.mp4".into(),
+            looped: true,
+            width: Some(640),
+        };
+        let a = ffmpeg_args(&file, None).join(" ");
+        assert!(a.contains("-re -stream_loop -1 -i dive.mp4"), "{a}");
+        assert!(a.contains("-vf scale=640:-2"), "{a}");
+        assert!(a.ends_with("-f image2pipe -c:v ppm -pix_fmt rgb24 pipe:1"), "{a}");
+        let rtsp = FeedInput {
+            url: "rtsp://cam/s".into(),
+            looped: false,
+            width: None,
+        };
+        let a = ffmpeg_args(&rtsp, None).join(" ");
+        assert!(a.contains("-rtsp_transport tcp -i rtsp://cam/s"), "{a}");
+        assert!(!a.contains("-re") && !a.contains("scale"), "{a}");
+        let rtp = FeedInput {
+            url: "rtp://0.0.0.0:5600".into(),
+            looped: false,
+            width: None,
+        };
+        let a = ffmpeg_args(&rtp, Some(Path::new("/tmp/x.sdp"))).join(" ");
+        assert!(a.contains("-protocol_whitelist file,udp,rtp "), "{a}");
+        assert!(a.contains("-probesize 32768 -analyzeduration 500000 -i /tmp/x.sdp"), "{a}");
+    }
+
+    #[test]
+    fn error_lines_lose_their_addresses() {
+        assert_eq!(without_addresses("[h264 @ 0x55d0c1a2b3c0] no frame!"), "[h264] no frame!");
+        assert_eq!(without_addresses("plain"), "plain");
+    }
+
+    #[test]
+    fn rtp_sdp_names_the_port_and_payload() {
+        let sdp = rtp_sdp("rtp://0.0.0.0:5600").unwrap();
+        assert!(sdp.contains("m=video 5600 RTP/AVP 96\r\n"), "{sdp}");
+        assert!(sdp.contains("a=rtpmap:96 H264/90000"), "{sdp}");
+        assert!(sdp.contains("c=IN IP4 0.0.0.0"), "{sdp}");
+        assert!(rtp_sdp("rtp://@:5600").unwrap().contains("IP4 0.0.0.0"));
+        assert!(rtp_sdp("rtp://host").is_err());
+        assert!(rtp_sdp("rtp://host:port").is_err());
+    }
+
+    #[tokio::test]
+    async fn a_missing_ffmpeg_says_so() {
+        let input = FeedInput {
+            url: "udp://127.0.0.1:9".into(),
+            looped: false,
+            width: None,
+        };
+        let e = Decoder::spawn(Path::new("/nonexistent/ffmpeg"), &input, 100)
+            .err()
+            .expect("no such program");
+        assert!(matches!(e, FeedError::NotInstalled { .. }));
+        assert!(e.to_string().contains("not installed"), "{e}");
+        let looped_live = FeedInput {
+            looped: true,
+            ..input
+        };
+        let e = Decoder::spawn(Path::new("ffmpeg"), &looped_live, 100)
+            .err()
+            .expect("loop on a live feed");
+        assert!(e.to_string().contains("loop=true is for files"), "{e}");
+    }
+}

@@ -1,0 +1,315 @@
+//! Live camera sources (`serve --source`), on loopback only: ffmpeg sends an H.264 MPEG-TS
+//! test pattern to a UDP port on 127.0.0.1, the service's own ffmpeg pulls it; `/sources`
+//! states, two viewers over `/sources/{name}/watch`, a sender that stops and comes back, a
+//! bad URL and a missing ffmpeg, auth, metrics, and every ffmpeg gone after shutdown.
+//! Needs Debian's ffmpeg (scripts/test.sh installs it).
+
+use crate::http_support::Server;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::StreamExt;
+use serde_json::Value;
+use tokio_tungstenite::tungstenite::Message;
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A loopback UDP port nobody uses now.
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// An ffmpeg sending a 10 fps 160×120 H.264 test pattern as MPEG-TS to `port`; killed on drop.
+struct Sender(Child);
+
+impl Sender {
+    fn start(port: u16) -> Sender {
+        let child = Command::new("ffmpeg")
+            .args([
+                "-hide_banner", "-loglevel", "error", "-nostdin", "-re", "-f", "lavfi", "-i",
+                "testsrc=size=160x120:rate=10", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+                "-preset", "ultrafast", "-tune", "zerolatency", "-g", "10", "-f", "mpegts",
+            ])
+            .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("ffmpeg must be installed for the source tests (scripts/test.sh installs it)");
+        Sender(child)
+    }
+}
+
+impl Drop for Sender {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+async fn source(s: &Server, name: &str) -> Value {
+    let res = s.client.get(s.url(&format!("/sources/{name}"))).send().await.unwrap();
+    assert_eq!(res.status(), 200);
+    res.json().await.unwrap()
+}
+
+/// Poll `/sources/{name}` until `pred` holds (panics with the last status after `limit`).
+async fn wait_for(s: &Server, name: &str, limit: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+    let t = Instant::now();
+    loop {
+        let v = source(s, name).await;
+        if pred(&v) {
+            return v;
+        }
+        assert!(t.elapsed() < limit, "after {limit:?}: {v:#}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn viewer(s: &Server, path: &str) -> Ws {
+    let url = format!("ws://{}{path}", s.addr);
+    let (ws, res) = tokio_tungstenite::connect_async(&url)
+        .await
+        .unwrap_or_else(|e| panic!("handshake to {url}: {e}"));
+    assert_eq!(res.status(), 101);
+    ws
+}
+
+/// The next (metadata, image) pair a viewer gets.
+async fn next_frame(ws: &mut Ws) -> (Value, bytes::Bytes) {
+    let mut meta = None;
+    loop {
+        let msg = tokio::time::timeout(Duration::from_secs(10), ws.next())
+            .await
+            .expect("a frame within 10 s")
+            .expect("the socket is open")
+            .expect("no socket error");
+        match msg {
+            Message::Text(t) => meta = Some(serde_json::from_str::<Value>(t.as_str()).unwrap()),
+            Message::Binary(b) => {
+                let m = meta.take().expect("metadata comes before its image");
+                assert_eq!(m["bytes"].as_u64(), Some(b.len() as u64), "{m}");
+                return (m, b);
+            }
+            _ => {}
+        }
+    }
+}
+
+fn counter(metrics: &str, name: &str, labels: &[&str]) -> f64 {
+    metrics
+        .lines()
+        .find(|l| l.starts_with(name) && labels.iter().all(|x| l.contains(x)))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{name} {labels:?} in /metrics:\n{metrics}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
+    let (p1, p2) = (free_udp_port(), free_udp_port());
+    let enh = format!("cam=udp://127.0.0.1:{p1},mode=enhance,method=whitebalance");
+    let dep = format!("deep=udp://127.0.0.1:{p2},mode=depth,method=none");
+    let s = Server::start(&["--source", &enh, "--source", &dep, "--source-stall-s", "1"]).await;
+    let list: Value = s.client.get(s.url("/sources")).send().await.unwrap().json().await.unwrap();
+    let names: Vec<_> = list["sources"].as_array().unwrap().iter().map(|v| v["name"].clone()).collect();
+    assert_eq!(names, ["cam", "deep"]);
+    let _senders = (Sender::start(p1), Sender::start(p2));
+    let live = wait_for(&s, "cam", Duration::from_secs(10), |v| v["state"] == "live").await;
+    assert_eq!((live["width"].as_u64(), live["height"].as_u64()), (Some(160), Some(120)));
+    assert_eq!(live["mode"], "enhance");
+    assert_eq!(live["method"], "whitebalance");
+
+    // Two viewers, one PNG and one JPEG, both get frames with rising numbers.
+    let mut a = viewer(&s, "/sources/cam/watch?format=png").await;
+    let mut b = viewer(&s, "/sources/cam/watch").await;
+    for (ws, content_type) in [(&mut a, "image/png"), (&mut b, "image/jpeg")] {
+        let mut last = None;
+        for _ in 0..4 {
+            let (m, img) = next_frame(ws).await;
+            assert_eq!(m["source"], "cam");
+            assert_eq!(m["mode"], "enhance");
+            assert_eq!(m["content_type"], content_type);
+            assert_eq!((m["width"].as_u64(), m["height"].as_u64()), (Some(160), Some(120)));
+            let latency = m["latency_ms"].as_f64().unwrap();
+            assert!((0.0..5000.0).contains(&latency), "{m}");
+            assert!(m["dropped"].is_u64() && m["skipped"].is_u64(), "{m}");
+            let frame = m["frame"].as_u64().unwrap();
+            assert!(last.is_none_or(|l| frame > l), "{last:?} then {frame}");
+            last = Some(frame);
+            let decoded = image::load_from_memory(&img).unwrap();
+            assert_eq!((decoded.width(), decoded.height()), (160, 120));
+        }
+    }
+    let status = source(&s, "cam").await;
+    assert_eq!(status["viewers"], 2);
+    assert!(status["fps_in"].as_f64().unwrap() > 3.0, "{status}");
+    assert!(status["frames_processed"].as_u64().unwrap() >= 4, "{status}");
+
+    // The depth source: a colour map of the frame's size (JPEG by default).
+    wait_for(&s, "deep", Duration::from_secs(10), |v| v["state"] == "live").await;
+    let mut d = viewer(&s, "/sources/deep/watch").await;
+    let (m, img) = next_frame(&mut d).await;
+    assert_eq!(m["mode"], "depth");
+    let map = image::load_from_memory(&img).unwrap().to_rgb8();
+    assert_eq!(map.dimensions(), (160, 120));
+    // inferno runs from near-black to pale yellow: a map over a whole range has both ends
+    let lum: Vec<u32> = map.pixels().map(|p| p.0.iter().map(|&c| u32::from(c)).sum()).collect();
+    assert!(lum.iter().max().unwrap() - lum.iter().min().unwrap() > 300);
+
+    // The rest of the API answers meanwhile.
+    let png = crate::http_support::png(&crate::http_support::scene(64, 48));
+    assert_eq!(s.post_png("/enhance?method=whitebalance", png).await.status(), 200);
+
+    let metrics = s.get_text("/metrics").await;
+    let decoded = counter(&metrics, "aquadepth_source_frames_total", &["source=\"cam\"", "outcome=\"decoded\""]);
+    let processed = counter(&metrics, "aquadepth_source_frames_total", &["source=\"cam\"", "outcome=\"processed\""]);
+    assert!(decoded >= processed && processed >= 4.0, "{decoded} {processed}");
+    assert_eq!(counter(&metrics, "aquadepth_source_live", &["source=\"cam\""]), 1.0);
+    assert_eq!(counter(&metrics, "aquadepth_source_viewers", &["source=\"cam\""]), 2.0);
+    drop((a, b, d));
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sender_that_stops_is_recovered_from_when_it_returns() {
+    let port = free_udp_port();
+    let spec = format!("cam=udp://127.0.0.1:{port},mode=enhance,method=none");
+    let s = Server::start(&["--source", &spec, "--source-stall-s", "1"]).await;
+    let sender = Sender::start(port);
+    wait_for(&s, "cam", Duration::from_secs(10), |v| v["state"] == "live").await;
+    let mut w = viewer(&s, "/sources/cam/watch").await;
+    let (before, _) = next_frame(&mut w).await;
+
+    drop(sender);
+    let quiet = wait_for(&s, "cam", Duration::from_secs(5), |v| {
+        v["state"] == "stalled" || v["state"] == "restarting"
+    })
+    .await;
+    assert!(quiet["last_error"].as_str().unwrap().contains("no frame"), "{quiet}");
+    // past twice the stall time ffmpeg is restarted
+    wait_for(&s, "cam", Duration::from_secs(8), |v| v["restarts"].as_u64() >= Some(1)).await;
+
+    let back = Instant::now();
+    let _sender = Sender::start(port);
+    let live = wait_for(&s, "cam", Duration::from_secs(15), |v| v["state"] == "live").await;
+    assert!(live["restarts"].as_u64().unwrap() >= 1, "{live}");
+    // the same viewer goes on getting frames, numbered after the ones before the gap
+    let (after, _) = next_frame(&mut w).await;
+    assert!(after["frame"].as_u64() > before["frame"].as_u64(), "{before} {after}");
+    assert!(back.elapsed() < Duration::from_secs(15));
+    let metrics = s.get_text("/metrics").await;
+    assert!(counter(&metrics, "aquadepth_source_restarts_total", &["source=\"cam\""]) >= 1.0);
+    drop(w);
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_url_and_a_missing_ffmpeg_are_reported_and_harm_nothing() {
+    let s = Server::start(&["--source", "bad=nosuch://nowhere", "--source-stall-s", "1"]).await;
+    let v = wait_for(&s, "bad", Duration::from_secs(5), |v| v["last_error"].is_string()).await;
+    assert!(v["last_error"].as_str().unwrap().contains("Protocol not found"), "{v}");
+    assert!(matches!(v["state"].as_str(), Some("restarting" | "connecting")), "{v}");
+    assert_eq!(v["frames_decoded"], 0);
+    s.stop().await;
+
+    let s = Server::start(&[
+        "--source",
+        "cam=udp://127.0.0.1:9",
+        "--ffmpeg",
+        "/nonexistent/ffmpeg",
+    ])
+    .await;
+    let v = wait_for(&s, "cam", Duration::from_secs(5), |v| v["state"] == "restarting").await;
+    let e = v["last_error"].as_str().unwrap();
+    assert!(e.contains("ffmpeg is not installed") && e.contains("/nonexistent/ffmpeg"), "{e}");
+    // the rest of the service is unaffected
+    let png = crate::http_support::png(&crate::http_support::scene(64, 48));
+    assert_eq!(s.post_png("/depth", png).await.status(), 200);
+    let ready = s.client.get(s.url("/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 200);
+    s.stop().await;
+}
+
+#[tokio::test]
+async fn unknown_sources_bad_formats_and_keys_are_refused() {
+    let s = Server::start_with_keys(
+        "k3y\n",
+        &["--source", "cam=udp://127.0.0.1:9", "--ffmpeg", "/nonexistent/ffmpeg"],
+    )
+    .await;
+    let authed = |path: &str| s.client.get(s.url(path)).bearer_auth("k3y");
+    assert_eq!(s.client.get(s.url("/sources")).send().await.unwrap().status(), 401);
+    let res = authed("/sources/nope").send().await.unwrap();
+    assert_eq!(res.status(), 404);
+    assert_eq!(res.headers()["content-type"], "application/problem+json");
+    let p: Value = res.json().await.unwrap();
+    assert!(p["detail"].as_str().unwrap().contains("sources: cam"), "{p}");
+
+    let ws = |q: &str| format!("ws://{}/sources/cam/watch{q}", s.addr);
+    let status = |r: Result<_, tokio_tungstenite::tungstenite::Error>| match r {
+        Ok(_) => 101,
+        Err(tokio_tungstenite::tungstenite::Error::Http(res)) => res.status().as_u16(),
+        Err(e) => panic!("{e}"),
+    };
+    assert_eq!(status(tokio_tungstenite::connect_async(ws("")).await.map(|_| ())), 401);
+    assert_eq!(
+        status(tokio_tungstenite::connect_async(ws("?access_token=k3y&format=exr")).await.map(|_| ())),
+        400
+    );
+    assert_eq!(
+        status(tokio_tungstenite::connect_async(format!("ws://{}/sources/nope/watch?access_token=k3y", s.addr)).await.map(|_| ())),
+        404
+    );
+    let (ws_ok, _) = tokio_tungstenite::connect_async(ws("?access_token=k3y")).await.unwrap();
+    drop(ws_ok);
+
+    // a server without sources lists none
+    let none = Server::start(&[]).await;
+    let v: Value = none.client.get(none.url("/sources")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(v["sources"], serde_json::json!([]));
+    none.stop().await;
+    s.stop().await;
+}
+
+/// The ffmpeg processes whose command line names `needle`.
+fn ffmpegs_naming(needle: &str) -> usize {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| std::fs::read(e.ok()?.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains("ffmpeg") && c.contains(needle) && c.contains("image2pipe"))
+        .count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_ends_every_ffmpeg_and_closes_viewers() {
+    let port = free_udp_port();
+    let spec = format!("cam=udp://127.0.0.1:{port},mode=enhance,method=none");
+    let s = Server::start(&["--source", &spec, "--source-stall-s", "1"]).await;
+    let _sender = Sender::start(port);
+    wait_for(&s, "cam", Duration::from_secs(10), |v| v["state"] == "live").await;
+    assert_eq!(ffmpegs_naming(&format!("127.0.0.1:{port}")), 1);
+    let mut w = viewer(&s, "/sources/cam/watch").await;
+    next_frame(&mut w).await;
+    let t = Instant::now();
+    let stopping = tokio::spawn(s.stop());
+    // the viewer is told the server is going away
+    let close = loop {
+        match tokio::time::timeout(Duration::from_secs(5), w.next()).await.expect("closed within 5 s") {
+            Some(Ok(Message::Close(c))) => break c,
+            Some(Ok(_)) => continue,
+            other => panic!("{other:?}"),
+        }
+    };
+    assert_eq!(close.map(|c| u16::from(c.code)), Some(1001));
+    drop(w);
+    stopping.await.unwrap();
+    assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
+    assert_eq!(ffmpegs_naming(&format!("127.0.0.1:{port}")), 0);
+}
