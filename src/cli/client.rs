@@ -251,8 +251,26 @@ pub struct StreamCmd {
     /// Output format (png16, exr, npy, colormap for depth; png, jpeg for enhance).
     #[arg(long)]
     pub format: Option<String>,
+    /// A live feed instead of files, decoded here by ffmpeg: `udp://…` (MPEG-TS),
+    /// `rtp://0.0.0.0:5600` (RTP/H.264), `rtsp://…`, `/dev/videoN` or a video file. The newest
+    /// decoded frame is sent whenever the server can take one; outputs are numbered
+    /// `OUTPUT/000000.EXT` in sending order.
+    #[arg(long, conflicts_with = "inputs")]
+    pub input: Option<String>,
+    /// --input: stop after sending this many frames (default: until the feed ends).
+    #[arg(long, requires = "input")]
+    pub frames: Option<usize>,
+    /// --input with a file: play it again from the start at its end.
+    #[arg(long = "loop", requires = "input")]
+    pub looped: bool,
+    /// --input: scale frames to this width before sending (height keeps the aspect ratio).
+    #[arg(long, requires = "input")]
+    pub width: Option<u32>,
+    /// --input: the ffmpeg program.
+    #[arg(long, default_value = "ffmpeg", requires = "input")]
+    pub ffmpeg: PathBuf,
     /// Frame files or folders (sorted by name), or `-` for a list of paths on stdin.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "input")]
     pub inputs: Vec<PathBuf>,
 }
 
@@ -945,6 +963,9 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
             (StreamQuery::Enhance(q), f.extension())
         }
     };
+    if let Some(url) = &c.input {
+        return stream_feed(&c, url, query, ext).await;
+    }
     let inputs = files::collect_inputs(&c.inputs, IMAGE_EXTENSIONS, ext, std::io::stdin().lock())
         .map_err(usage)?;
     if inputs.is_empty() {
@@ -1012,6 +1033,14 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
     if let Some(e) = write_error {
         return Err(Fail::Run(e));
     }
+    print_stream_summary(report, failed, latencies)
+}
+
+fn print_stream_summary(
+    report: crate::client::stream::StreamReport,
+    failed: Vec<Failure>,
+    latencies: Vec<f64>,
+) -> Result<bool, Fail> {
     let ok = failed.is_empty();
     let summary = StreamSummary {
         frames_per_second: if report.seconds > 0.0 {
@@ -1028,4 +1057,82 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
         serde_json::to_string(&summary).expect("a summary serialises")
     );
     Ok(ok)
+}
+
+/// `client stream --input URL`: a live feed decoded here, each answer written as
+/// `OUTPUT/NNNNNN.EXT` in sending order.
+async fn stream_feed(
+    c: &StreamCmd,
+    url: &str,
+    query: StreamQuery,
+    ext: &str,
+) -> Result<bool, Fail> {
+    if c.width.is_some_and(|w| !(16..=16384).contains(&w)) {
+        return Err(usage("--width must lie in 16..=16384"));
+    }
+    if c.looped && crate::source::ffmpeg::InputKind::of(url).is_live() {
+        return Err(usage("--loop is for a video file, not a live feed"));
+    }
+    std::fs::create_dir_all(&c.output)
+        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", c.output.display())))?;
+    let client = client_for(&c.server, 1, None)?;
+    let opts = StreamOptions {
+        query,
+        fps: c.fps,
+        reply_timeout: secs(c.server.timeout, "timeout")?,
+    };
+    let feed = crate::client::stream::FeedOptions {
+        input: crate::source::FeedInput {
+            url: url.to_owned(),
+            looped: c.looped,
+            width: c.width,
+        },
+        ffmpeg: c.ffmpeg.clone(),
+        max_frames: c.frames,
+        max_pixels: crate::codec::DecodeLimits::default().max_pixels,
+    };
+    let mut failed = Vec::new();
+    let mut latencies = Vec::new();
+    let mut write_error = None;
+    let report = client
+        .stream_feed(&feed, &opts, |event| match event {
+            StreamEvent::Answered {
+                frame,
+                meta,
+                bytes,
+                latency,
+            } => {
+                let out = c.output.join(format!("{frame:06}.{ext}"));
+                latencies.push(latency.as_secs_f64() * 1e3);
+                let mut written = files::write_atomic(&out, &bytes);
+                if c.sidecar && written.is_ok() {
+                    let text = serde_json::to_vec_pretty(&meta).expect("JSON serialises");
+                    written = files::write_atomic(&sidecar_of(&out), &text);
+                }
+                match written {
+                    Ok(()) => eprintln!("frame {frame} -> {}", out.display()),
+                    Err(e) => {
+                        write_error
+                            .get_or_insert_with(|| format!("cannot write {}: {e}", out.display()));
+                    }
+                }
+            }
+            StreamEvent::Failed { frame, error } => {
+                eprintln!("FAILED frame {frame}: {error}");
+                failed.push(Failure {
+                    input: PathBuf::from(format!("{url}#{frame}")),
+                    status: error.status(),
+                    error: error.to_string(),
+                });
+            }
+        })
+        .await
+        .map_err(|e| match e {
+            ClientError::Config(m) => Fail::Run(m),
+            other => Fail::Run(other.to_string()),
+        })?;
+    if let Some(e) = write_error {
+        return Err(Fail::Run(e));
+    }
+    print_stream_summary(report, failed, latencies)
 }

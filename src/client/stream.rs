@@ -22,6 +22,9 @@ use serde::Serialize;
 use tokio_tungstenite::tungstenite::{self, Message, client::IntoClientRequest};
 
 use super::{Client, ClientError};
+
+type WsStream =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 use crate::http::depth::DepthQuery;
 use crate::http::enhance::EnhanceQuery;
 use crate::http::problem::{Problem, code_for_status};
@@ -181,17 +184,11 @@ impl Client {
         Ok(url)
     }
 
-    async fn stream_ws<L, F>(
+    /// Open `GET /stream` with the options' query (and the API key as a bearer token).
+    async fn open_stream(
         &self,
-        n: usize,
-        load: &L,
         opts: &StreamOptions,
-        on_event: &mut impl FnMut(StreamEvent),
-    ) -> Result<StreamReport, ClientError>
-    where
-        L: Fn(usize) -> F,
-        F: Future<Output = std::io::Result<Bytes>>,
-    {
+    ) -> Result<(WsStream, reqwest::Url), ClientError> {
         let url = self.stream_url(&opts.query)?;
         let mut req = url
             .as_str()
@@ -204,7 +201,7 @@ impl Client {
             req.headers_mut().insert("authorization", v);
         }
         let connect = tokio_tungstenite::connect_async(req);
-        let (ws, _) = match tokio::time::timeout(opts.reply_timeout, connect).await {
+        let ws = match tokio::time::timeout(opts.reply_timeout, connect).await {
             Err(_) => {
                 return Err(ClientError::Connect {
                     url: url.to_string(),
@@ -227,8 +224,23 @@ impl Client {
                     retries: 0,
                 });
             }
-            Ok(Ok(pair)) => pair,
+            Ok(Ok((ws, _))) => ws,
         };
+        Ok((ws, url))
+    }
+
+    async fn stream_ws<L, F>(
+        &self,
+        n: usize,
+        load: &L,
+        opts: &StreamOptions,
+        on_event: &mut impl FnMut(StreamEvent),
+    ) -> Result<StreamReport, ClientError>
+    where
+        L: Fn(usize) -> F,
+        F: Future<Output = std::io::Result<Bytes>>,
+    {
+        let (ws, url) = self.open_stream(opts).await?;
         let (mut sink, mut source) = ws.split();
         let sent_at: Arc<Mutex<Vec<Option<Instant>>>> = Arc::new(Mutex::new(vec![None; n]));
         let lost = |detail: String| ClientError::Protocol {
@@ -417,6 +429,246 @@ impl Client {
         tokio::try_join!(camera, sender)?;
         report.dropped = n - report.sent;
         report.sent = n;
+        Ok(report)
+    }
+}
+
+/// A live feed for [`Client::stream_feed`]: what ffmpeg reads, and when to stop.
+#[derive(Debug, Clone)]
+pub struct FeedOptions {
+    pub input: crate::source::FeedInput,
+    /// The ffmpeg program.
+    pub ffmpeg: std::path::PathBuf,
+    /// Stop after sending this many frames (default: until the feed ends).
+    pub max_frames: Option<usize>,
+    /// Largest decoded frame, in pixels.
+    pub max_pixels: u64,
+}
+
+/// Frames the server may hold per connection: one in work and one waiting. Sending more
+/// would only queue them in the uplink, where the newest frame cannot overtake them.
+const IN_FLIGHT: u64 = 2;
+
+impl Client {
+    /// Send a live feed, decoded on this machine by ffmpeg, over `GET /stream`, latest frame
+    /// wins end to end: the decoder never waits; the newest decoded frame is encoded (PNG)
+    /// and sent whenever the server holds fewer than two of this connection's frames, and
+    /// every frame decoded meanwhile is dropped here (`dropped` counts both these and the
+    /// server's). `opts.fps` caps the sending rate. Ends when the feed ends or after
+    /// `feed.max_frames`, once the last frame sent is answered.
+    pub async fn stream_feed(
+        &self,
+        feed: &FeedOptions,
+        opts: &StreamOptions,
+        mut on_event: impl FnMut(StreamEvent),
+    ) -> Result<StreamReport, ClientError> {
+        use crate::source::ffmpeg::Decoder;
+        if !(opts.fps.is_finite() && opts.fps > 0.0) {
+            return Err(ClientError::Config(format!(
+                "--fps must be a number > 0, got {}",
+                opts.fps
+            )));
+        }
+        let started = Instant::now();
+        let mut decoder = Decoder::spawn(&feed.ffmpeg, &feed.input, feed.max_pixels)
+            .map_err(|e| ClientError::Config(e.to_string()))?;
+        let (ws, url) = self.open_stream(opts).await?;
+        let (mut sink, mut source) = ws.split();
+        let lost = |detail: String| ClientError::Protocol {
+            url: url.to_string(),
+            detail,
+        };
+
+        // The decoder's newest frame (a newer one replaces it: dropped here), and the end.
+        struct Slot {
+            frame: Option<image::RgbImage>,
+            dropped: usize,
+            ended: Option<Option<String>>,
+        }
+        let slot = Arc::new(Mutex::new(Slot {
+            frame: None,
+            dropped: 0,
+            ended: None,
+        }));
+        let ready = Arc::new(tokio::sync::Notify::new());
+        let mut frames = decoder.frames().expect("a fresh decoder has its frames");
+        let reader = {
+            let (slot, ready) = (slot.clone(), ready.clone());
+            tokio::spawn(async move {
+                loop {
+                    let next = frames.next().await;
+                    let mut s = slot.lock().expect("not poisoned");
+                    match next {
+                        Ok(Some(img)) => {
+                            if s.frame.replace(img).is_some() {
+                                s.dropped += 1;
+                            }
+                        }
+                        Ok(None) => s.ended = Some(None),
+                        Err(e) => s.ended = Some(Some(e.to_string())),
+                    }
+                    let ended = s.ended.is_some();
+                    drop(s);
+                    ready.notify_one();
+                    if ended {
+                        return;
+                    }
+                }
+            })
+        };
+
+        // The last frame answered (or failed), for the in-flight window and the end.
+        let (answered_tx, answered_rx) = tokio::sync::watch::channel::<Option<u64>>(None);
+        let sent_at: Arc<Mutex<Vec<Instant>>> = Arc::new(Mutex::new(Vec::new()));
+        let (total_tx, total_rx) = tokio::sync::watch::channel::<Option<u64>>(None);
+
+        let send = {
+            let (slot, ready, sent_at) = (slot.clone(), ready.clone(), sent_at.clone());
+            let mut answered = answered_rx.clone();
+            async move {
+                let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / opts.fps));
+                tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+                let mut sent = 0u64;
+                let mut feed_error = None;
+                loop {
+                    if feed.max_frames.is_some_and(|m| sent >= m as u64) {
+                        break;
+                    }
+                    // Wait until the server holds fewer than IN_FLIGHT of our frames.
+                    let _ = answered
+                        .wait_for(|a| sent - a.map_or(0, |f| f + 1) < IN_FLIGHT)
+                        .await;
+                    tick.tick().await;
+                    let frame = loop {
+                        let notified = ready.notified();
+                        {
+                            let mut s = slot.lock().expect("not poisoned");
+                            if let Some(f) = s.frame.take() {
+                                break Some(f);
+                            }
+                            if let Some(e) = &s.ended {
+                                feed_error = e.clone();
+                                break None;
+                            }
+                        }
+                        notified.await;
+                    };
+                    let Some(frame) = frame else { break };
+                    let png = tokio::task::spawn_blocking(move || {
+                        crate::codec::encode_image(&frame, crate::codec::ImageFormat::Png)
+                    })
+                    .await
+                    .map_err(|e| ClientError::Config(format!("encoding a frame: {e}")))?
+                    .map_err(|e| ClientError::Config(format!("encoding a frame: {e}")))?;
+                    sent_at.lock().expect("not poisoned").push(Instant::now());
+                    sink.send(Message::binary(png))
+                        .await
+                        .map_err(|e| lost(format!("sending frame {sent}: {e}")))?;
+                    sent += 1;
+                }
+                let _ = total_tx.send(Some(sent));
+                Ok::<_, ClientError>((sink, sent, feed_error))
+            }
+        };
+
+        let mut report = StreamReport {
+            transport: Transport::Websocket,
+            sent: 0,
+            answered: 0,
+            failed: 0,
+            dropped: 0,
+            seconds: 0.0,
+        };
+        let recv = async {
+            let mut total = total_rx.clone();
+            let mut meta: Option<(usize, serde_json::Value)> = None;
+            let mut last = None::<usize>;
+            loop {
+                let done = |t: &Option<u64>| {
+                    t.is_some_and(|t| t == 0 || last.is_some_and(|l| l as u64 + 1 >= t))
+                };
+                if done(&total.borrow()) {
+                    break;
+                }
+                let msg = tokio::select! {
+                    m = tokio::time::timeout(opts.reply_timeout, source.next()) => m,
+                    _ = total.changed() => continue,
+                };
+                let msg = match msg {
+                    // Nothing sent yet is not a dead server: a live feed may be slow to start.
+                    Err(_)
+                        if sent_at.lock().expect("not poisoned").len()
+                            == last.map_or(0, |l| l + 1) =>
+                    {
+                        continue;
+                    }
+                    Err(_) => return Err(lost(format!("no message for {:?}", opts.reply_timeout))),
+                    Ok(None) => return Err(lost("the server ended the stream".into())),
+                    Ok(Some(Err(e))) => return Err(lost(e.to_string())),
+                    Ok(Some(Ok(m))) => m,
+                };
+                match msg {
+                    Message::Text(text) => {
+                        let v: serde_json::Value = serde_json::from_str(text.as_str())
+                            .map_err(|e| lost(format!("a text message is not JSON: {e}")))?;
+                        let frame = v["frame"]
+                            .as_u64()
+                            .ok_or_else(|| lost(format!("a message has no frame number: {v}")))?
+                            as usize;
+                        if last.is_some_and(|l| frame <= l) {
+                            return Err(lost(format!("reply for frame {frame} out of order")));
+                        }
+                        if v.get("status").is_some() && v.get("detail").is_some() {
+                            report.failed += 1;
+                            last = Some(frame);
+                            let _ = answered_tx.send(Some(frame as u64));
+                            on_event(StreamEvent::Failed {
+                                frame,
+                                error: frame_error(problem_of(&v)),
+                            });
+                        } else {
+                            meta = Some((frame, v));
+                        }
+                    }
+                    Message::Binary(bytes) => {
+                        let (frame, v) = meta.take().ok_or_else(|| {
+                            lost("an output came without its JSON message".into())
+                        })?;
+                        let sent = sent_at
+                            .lock()
+                            .expect("not poisoned")
+                            .get(frame)
+                            .copied()
+                            .unwrap_or_else(Instant::now);
+                        report.answered += 1;
+                        last = Some(frame);
+                        let _ = answered_tx.send(Some(frame as u64));
+                        on_event(answered(frame, v, bytes, sent));
+                    }
+                    Message::Close(_) => return Err(lost("the server closed the stream".into())),
+                    _ => {}
+                }
+            }
+            Ok::<_, ClientError>(())
+        };
+        let result = tokio::try_join!(send, recv);
+        reader.abort();
+        let ffmpeg_error = decoder.stop().await;
+        let ((mut sink, sent, feed_error), ()) = result?;
+        let _ = sink.send(Message::Close(None)).await;
+        if sent == 0 {
+            let why = feed_error
+                .or(ffmpeg_error)
+                .unwrap_or_else(|| "the feed ended before its first frame".into());
+            return Err(ClientError::Config(format!(
+                "no frame from '{}': {why}",
+                crate::source::redact_credentials(&feed.input.url)
+            )));
+        }
+        report.sent = sent as usize;
+        let local_drops = slot.lock().expect("not poisoned").dropped;
+        report.dropped = report.sent - report.answered - report.failed + local_drops;
+        report.seconds = started.elapsed().as_secs_f64();
         Ok(report)
     }
 }

@@ -189,7 +189,9 @@ mod tests {
 
     #[test]
     fn colormap_rgb_draws_what_the_colormap_encoding_draws() {
-        let data: Vec<f32> = (0..48).map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.3 }).collect();
+        let data: Vec<f32> = (0..48)
+            .map(|i| if i == 5 { f32::NAN } else { i as f32 * 0.3 })
+            .collect();
         let map = DepthMap::new(8, 6, data);
         let png = colormap(&map, &DepthMeta::inverse_relative("test", 4.0)).unwrap();
         let decoded = image::load_from_memory(&png).unwrap().to_rgb8();

@@ -101,7 +101,9 @@ fn rtp_sdp(url: &str) -> Result<String, FeedError> {
     let rest = url.split_once("://").map_or(url, |(_, r)| r);
     let hostport = rest.split(['/', '?']).next().unwrap_or("");
     let (host, port) = hostport.rsplit_once(':').ok_or_else(|| {
-        FeedError::Input(format!("'{url}': an rtp:// input needs a port (rtp://0.0.0.0:5600)"))
+        FeedError::Input(format!(
+            "'{url}': an rtp:// input needs a port (rtp://0.0.0.0:5600)"
+        ))
     })?;
     let port: u16 = port
         .parse()
@@ -133,7 +135,10 @@ pub fn ffmpeg_args(input: &FeedInput, sdp: Option<&Path>) -> Vec<String> {
         }
         _ => input.url.clone(),
     };
-    if matches!(kind, InputKind::Udp | InputKind::Rtp | InputKind::Rtsp | InputKind::Other) {
+    if matches!(
+        kind,
+        InputKind::Udp | InputKind::Rtp | InputKind::Rtsp | InputKind::Other
+    ) {
         // ffmpeg's default probe reads 5 s of a feed before the first frame comes out; half a
         // second and 32 KiB identify an H.264 stream (measured: first frame after about
         // 1.2 s instead of over 5 s, on a 10 fps MPEG-TS test pattern over UDP).
@@ -156,7 +161,18 @@ pub fn ffmpeg_args(input: &FeedInput, sdp: Option<&Path>) -> Vec<String> {
     if let Some(w) = input.width {
         a.extend(["-vf".into(), format!("scale={w}:-2")]);
     }
-    a.extend(["-f", "image2pipe", "-c:v", "ppm", "-pix_fmt", "rgb24", "pipe:1"].map(String::from));
+    a.extend(
+        [
+            "-f",
+            "image2pipe",
+            "-c:v",
+            "ppm",
+            "-pix_fmt",
+            "rgb24",
+            "pipe:1",
+        ]
+        .map(String::from),
+    );
     a
 }
 
@@ -433,7 +449,10 @@ mod tests {
         let a = ffmpeg_args(&file, None).join(" ");
         assert!(a.contains("-re -stream_loop -1 -i dive.mp4"), "{a}");
         assert!(a.contains("-vf scale=640:-2"), "{a}");
-        assert!(a.ends_with("-f image2pipe -c:v ppm -pix_fmt rgb24 pipe:1"), "{a}");
+        assert!(
+            a.ends_with("-f image2pipe -c:v ppm -pix_fmt rgb24 pipe:1"),
+            "{a}"
+        );
         let rtsp = FeedInput {
             url: "rtsp://cam/s".into(),
             looped: false,
@@ -449,12 +468,18 @@ mod tests {
         };
         let a = ffmpeg_args(&rtp, Some(Path::new("/tmp/x.sdp"))).join(" ");
         assert!(a.contains("-protocol_whitelist file,udp,rtp "), "{a}");
-        assert!(a.contains("-probesize 32768 -analyzeduration 500000 -i /tmp/x.sdp"), "{a}");
+        assert!(
+            a.contains("-probesize 32768 -analyzeduration 500000 -i /tmp/x.sdp"),
+            "{a}"
+        );
     }
 
     #[test]
     fn error_lines_lose_their_addresses() {
-        assert_eq!(without_addresses("[h264 @ 0x55d0c1a2b3c0] no frame!"), "[h264] no frame!");
+        assert_eq!(
+            without_addresses("[h264 @ 0x55d0c1a2b3c0] no frame!"),
+            "[h264] no frame!"
+        );
         assert_eq!(without_addresses("plain"), "plain");
     }
 

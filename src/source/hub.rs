@@ -378,7 +378,11 @@ pub struct SourceHub {
 impl SourceHub {
     pub fn new(specs: &[SourceSpec], settings: HubSettings) -> SourceHub {
         SourceHub {
-            sources: specs.iter().cloned().map(|s| Arc::new(Source::new(s))).collect(),
+            sources: specs
+                .iter()
+                .cloned()
+                .map(|s| Arc::new(Source::new(s)))
+                .collect(),
             settings,
         }
     }
@@ -560,7 +564,11 @@ impl Work {
     }
 }
 
-async fn process(services: &Services, work: &Work, image: Arc<RgbImage>) -> Result<(RgbImage, Timings)> {
+async fn process(
+    services: &Services,
+    work: &Work,
+    image: Arc<RgbImage>,
+) -> Result<(RgbImage, Timings)> {
     match work {
         Work::Enhance(params) => services.enhance_decoded(image, *params).await,
         Work::Depth(opts) => {
@@ -657,8 +665,8 @@ mod tests {
     fn backoff_doubles_to_its_cap_with_bounded_jitter() {
         let mut rng = fastrand::Rng::with_seed(7);
         for failures in 0..20 {
-            let want = (BACKOFF_BASE.as_secs_f64() * 2f64.powi(failures))
-                .min(BACKOFF_CAP.as_secs_f64());
+            let want =
+                (BACKOFF_BASE.as_secs_f64() * 2f64.powi(failures)).min(BACKOFF_CAP.as_secs_f64());
             for _ in 0..50 {
                 let d = backoff(failures as u32, &mut rng).as_secs_f64();
                 assert!(d >= want * (1.0 - BACKOFF_JITTER) - 1e-9, "{failures}: {d}");

@@ -19,7 +19,15 @@ pub use hub::{HubSettings, SourceHub, SourceState, SourceStatus};
 
 /// What a source's frames go through.
 #[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, utoipa::ToSchema,
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum SourceMode {
@@ -83,7 +91,9 @@ impl SourceSpec {
                 .split_once('=')
                 .filter(|(k, _)| KEYS.contains(&k.trim()) && i > 0);
             match option {
-                Some((k, v)) if !opts.is_empty() || !url.is_empty() => opts.push((k.trim(), v.trim())),
+                Some((k, v)) if !opts.is_empty() || !url.is_empty() => {
+                    opts.push((k.trim(), v.trim()))
+                }
                 _ if opts.is_empty() => {
                     if i > 0 {
                         url.push(',');
@@ -132,7 +142,9 @@ impl SourceSpec {
                     spec.fps = Some(f);
                 }
                 "method" => {
-                    let m: Method = v.parse().map_err(|e: crate::enhance::EnhanceError| bad(&e.to_string()))?;
+                    let m: Method = v
+                        .parse()
+                        .map_err(|e: crate::enhance::EnhanceError| bad(&e.to_string()))?;
                     if m.needs_range() {
                         return Err(bad(
                             "seathru needs a range per frame, which a camera feed does not carry",
@@ -164,7 +176,9 @@ impl SourceSpec {
             }
         }
         if spec.mode == SourceMode::Enhance && spec.model.is_some() {
-            return Err(format!("source '{name}': model= is an option of mode=depth"));
+            return Err(format!(
+                "source '{name}': model= is an option of mode=depth"
+            ));
         }
         if spec.input.looped && ffmpeg::InputKind::of(&spec.input.url).is_live() {
             return Err(format!(
@@ -242,7 +256,10 @@ mod tests {
         assert_eq!(s.method, Some(Method::Whitebalance));
         assert_eq!(s.input.width, Some(640));
         let d = SourceSpec::parse("cam=/dev/video0").unwrap();
-        assert_eq!((d.mode, d.fps, d.method, d.model), (SourceMode::Depth, None, None, None));
+        assert_eq!(
+            (d.mode, d.fps, d.method, d.model),
+            (SourceMode::Depth, None, None, None)
+        );
         let f = SourceSpec::parse("rec=dive.mp4,loop=true,model=udepth").unwrap();
         assert!(f.input.looped);
         assert_eq!(f.model.as_deref(), Some("udepth"));
@@ -282,7 +299,10 @@ mod tests {
             redact_credentials("rtsp://admin:secret@10.0.0.5:554/live"),
             "rtsp://***@10.0.0.5:554/live"
         );
-        assert_eq!(redact_credentials("udp://0.0.0.0:5600"), "udp://0.0.0.0:5600");
+        assert_eq!(
+            redact_credentials("udp://0.0.0.0:5600"),
+            "udp://0.0.0.0:5600"
+        );
         assert_eq!(redact_credentials("/dev/video0"), "/dev/video0");
         let s = SourceSpec::parse("c=rtsp://u:p@cam/s").unwrap();
         let json = serde_json::to_string(&s).unwrap();

@@ -32,9 +32,27 @@ impl Sender {
     fn start(port: u16) -> Sender {
         let child = Command::new("ffmpeg")
             .args([
-                "-hide_banner", "-loglevel", "error", "-nostdin", "-re", "-f", "lavfi", "-i",
-                "testsrc=size=160x120:rate=10", "-c:v", "libx264", "-pix_fmt", "yuv420p",
-                "-preset", "ultrafast", "-tune", "zerolatency", "-g", "10", "-f", "mpegts",
+                "-hide_banner",
+                "-loglevel",
+                "error",
+                "-nostdin",
+                "-re",
+                "-f",
+                "lavfi",
+                "-i",
+                "testsrc=size=160x120:rate=10",
+                "-c:v",
+                "libx264",
+                "-pix_fmt",
+                "yuv420p",
+                "-preset",
+                "ultrafast",
+                "-tune",
+                "zerolatency",
+                "-g",
+                "10",
+                "-f",
+                "mpegts",
             ])
             .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
             .stdin(Stdio::null())
@@ -53,7 +71,12 @@ impl Drop for Sender {
 }
 
 async fn source(s: &Server, name: &str) -> Value {
-    let res = s.client.get(s.url(&format!("/sources/{name}"))).send().await.unwrap();
+    let res = s
+        .client
+        .get(s.url(&format!("/sources/{name}")))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(res.status(), 200);
     res.json().await.unwrap()
 }
@@ -116,12 +139,28 @@ async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
     let enh = format!("cam=udp://127.0.0.1:{p1},mode=enhance,method=whitebalance");
     let dep = format!("deep=udp://127.0.0.1:{p2},mode=depth,method=none");
     let s = Server::start(&["--source", &enh, "--source", &dep, "--source-stall-s", "1"]).await;
-    let list: Value = s.client.get(s.url("/sources")).send().await.unwrap().json().await.unwrap();
-    let names: Vec<_> = list["sources"].as_array().unwrap().iter().map(|v| v["name"].clone()).collect();
+    let list: Value = s
+        .client
+        .get(s.url("/sources"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let names: Vec<_> = list["sources"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["name"].clone())
+        .collect();
     assert_eq!(names, ["cam", "deep"]);
     let _senders = (Sender::start(p1), Sender::start(p2));
     let live = wait_for(&s, "cam", Duration::from_secs(10), |v| v["state"] == "live").await;
-    assert_eq!((live["width"].as_u64(), live["height"].as_u64()), (Some(160), Some(120)));
+    assert_eq!(
+        (live["width"].as_u64(), live["height"].as_u64()),
+        (Some(160), Some(120))
+    );
     assert_eq!(live["mode"], "enhance");
     assert_eq!(live["method"], "whitebalance");
 
@@ -135,7 +174,10 @@ async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
             assert_eq!(m["source"], "cam");
             assert_eq!(m["mode"], "enhance");
             assert_eq!(m["content_type"], content_type);
-            assert_eq!((m["width"].as_u64(), m["height"].as_u64()), (Some(160), Some(120)));
+            assert_eq!(
+                (m["width"].as_u64(), m["height"].as_u64()),
+                (Some(160), Some(120))
+            );
             let latency = m["latency_ms"].as_f64().unwrap();
             assert!((0.0..5000.0).contains(&latency), "{m}");
             assert!(m["dropped"].is_u64() && m["skipped"].is_u64(), "{m}");
@@ -149,29 +191,60 @@ async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
     let status = source(&s, "cam").await;
     assert_eq!(status["viewers"], 2);
     assert!(status["fps_in"].as_f64().unwrap() > 3.0, "{status}");
-    assert!(status["frames_processed"].as_u64().unwrap() >= 4, "{status}");
+    assert!(
+        status["frames_processed"].as_u64().unwrap() >= 4,
+        "{status}"
+    );
 
     // The depth source: a colour map of the frame's size (JPEG by default).
-    wait_for(&s, "deep", Duration::from_secs(10), |v| v["state"] == "live").await;
+    wait_for(&s, "deep", Duration::from_secs(10), |v| {
+        v["state"] == "live"
+    })
+    .await;
     let mut d = viewer(&s, "/sources/deep/watch").await;
     let (m, img) = next_frame(&mut d).await;
     assert_eq!(m["mode"], "depth");
     let map = image::load_from_memory(&img).unwrap().to_rgb8();
     assert_eq!(map.dimensions(), (160, 120));
     // inferno runs from near-black to pale yellow: a map over a whole range has both ends
-    let lum: Vec<u32> = map.pixels().map(|p| p.0.iter().map(|&c| u32::from(c)).sum()).collect();
+    let lum: Vec<u32> = map
+        .pixels()
+        .map(|p| p.0.iter().map(|&c| u32::from(c)).sum())
+        .collect();
     assert!(lum.iter().max().unwrap() - lum.iter().min().unwrap() > 300);
 
     // The rest of the API answers meanwhile.
     let png = crate::http_support::png(&crate::http_support::scene(64, 48));
-    assert_eq!(s.post_png("/enhance?method=whitebalance", png).await.status(), 200);
+    assert_eq!(
+        s.post_png("/enhance?method=whitebalance", png)
+            .await
+            .status(),
+        200
+    );
 
     let metrics = s.get_text("/metrics").await;
-    let decoded = counter(&metrics, "aquadepth_source_frames_total", &["source=\"cam\"", "outcome=\"decoded\""]);
-    let processed = counter(&metrics, "aquadepth_source_frames_total", &["source=\"cam\"", "outcome=\"processed\""]);
-    assert!(decoded >= processed && processed >= 4.0, "{decoded} {processed}");
-    assert_eq!(counter(&metrics, "aquadepth_source_live", &["source=\"cam\""]), 1.0);
-    assert_eq!(counter(&metrics, "aquadepth_source_viewers", &["source=\"cam\""]), 2.0);
+    let decoded = counter(
+        &metrics,
+        "aquadepth_source_frames_total",
+        &["source=\"cam\"", "outcome=\"decoded\""],
+    );
+    let processed = counter(
+        &metrics,
+        "aquadepth_source_frames_total",
+        &["source=\"cam\"", "outcome=\"processed\""],
+    );
+    assert!(
+        decoded >= processed && processed >= 4.0,
+        "{decoded} {processed}"
+    );
+    assert_eq!(
+        counter(&metrics, "aquadepth_source_live", &["source=\"cam\""]),
+        1.0
+    );
+    assert_eq!(
+        counter(&metrics, "aquadepth_source_viewers", &["source=\"cam\""]),
+        2.0
+    );
     drop((a, b, d));
     s.stop().await;
 }
@@ -191,9 +264,15 @@ async fn a_sender_that_stops_is_recovered_from_when_it_returns() {
         v["state"] == "stalled" || v["state"] == "restarting"
     })
     .await;
-    assert!(quiet["last_error"].as_str().unwrap().contains("no frame"), "{quiet}");
+    assert!(
+        quiet["last_error"].as_str().unwrap().contains("no frame"),
+        "{quiet}"
+    );
     // past twice the stall time ffmpeg is restarted
-    wait_for(&s, "cam", Duration::from_secs(8), |v| v["restarts"].as_u64() >= Some(1)).await;
+    wait_for(&s, "cam", Duration::from_secs(8), |v| {
+        v["restarts"].as_u64() >= Some(1)
+    })
+    .await;
 
     let back = Instant::now();
     let _sender = Sender::start(port);
@@ -201,10 +280,19 @@ async fn a_sender_that_stops_is_recovered_from_when_it_returns() {
     assert!(live["restarts"].as_u64().unwrap() >= 1, "{live}");
     // the same viewer goes on getting frames, numbered after the ones before the gap
     let (after, _) = next_frame(&mut w).await;
-    assert!(after["frame"].as_u64() > before["frame"].as_u64(), "{before} {after}");
+    assert!(
+        after["frame"].as_u64() > before["frame"].as_u64(),
+        "{before} {after}"
+    );
     assert!(back.elapsed() < Duration::from_secs(15));
     let metrics = s.get_text("/metrics").await;
-    assert!(counter(&metrics, "aquadepth_source_restarts_total", &["source=\"cam\""]) >= 1.0);
+    assert!(
+        counter(
+            &metrics,
+            "aquadepth_source_restarts_total",
+            &["source=\"cam\""]
+        ) >= 1.0
+    );
     drop(w);
     s.stop().await;
 }
@@ -212,9 +300,21 @@ async fn a_sender_that_stops_is_recovered_from_when_it_returns() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bad_url_and_a_missing_ffmpeg_are_reported_and_harm_nothing() {
     let s = Server::start(&["--source", "bad=nosuch://nowhere", "--source-stall-s", "1"]).await;
-    let v = wait_for(&s, "bad", Duration::from_secs(5), |v| v["last_error"].is_string()).await;
-    assert!(v["last_error"].as_str().unwrap().contains("Protocol not found"), "{v}");
-    assert!(matches!(v["state"].as_str(), Some("restarting" | "connecting")), "{v}");
+    let v = wait_for(&s, "bad", Duration::from_secs(5), |v| {
+        v["last_error"].is_string()
+    })
+    .await;
+    assert!(
+        v["last_error"]
+            .as_str()
+            .unwrap()
+            .contains("Protocol not found"),
+        "{v}"
+    );
+    assert!(
+        matches!(v["state"].as_str(), Some("restarting" | "connecting")),
+        "{v}"
+    );
     assert_eq!(v["frames_decoded"], 0);
     s.stop().await;
 
@@ -225,9 +325,15 @@ async fn a_bad_url_and_a_missing_ffmpeg_are_reported_and_harm_nothing() {
         "/nonexistent/ffmpeg",
     ])
     .await;
-    let v = wait_for(&s, "cam", Duration::from_secs(5), |v| v["state"] == "restarting").await;
+    let v = wait_for(&s, "cam", Duration::from_secs(5), |v| {
+        v["state"] == "restarting"
+    })
+    .await;
     let e = v["last_error"].as_str().unwrap();
-    assert!(e.contains("ffmpeg is not installed") && e.contains("/nonexistent/ffmpeg"), "{e}");
+    assert!(
+        e.contains("ffmpeg is not installed") && e.contains("/nonexistent/ffmpeg"),
+        "{e}"
+    );
     // the rest of the service is unaffected
     let png = crate::http_support::png(&crate::http_support::scene(64, 48));
     assert_eq!(s.post_png("/depth", png).await.status(), 200);
@@ -240,16 +346,32 @@ async fn a_bad_url_and_a_missing_ffmpeg_are_reported_and_harm_nothing() {
 async fn unknown_sources_bad_formats_and_keys_are_refused() {
     let s = Server::start_with_keys(
         "k3y\n",
-        &["--source", "cam=udp://127.0.0.1:9", "--ffmpeg", "/nonexistent/ffmpeg"],
+        &[
+            "--source",
+            "cam=udp://127.0.0.1:9",
+            "--ffmpeg",
+            "/nonexistent/ffmpeg",
+        ],
     )
     .await;
     let authed = |path: &str| s.client.get(s.url(path)).bearer_auth("k3y");
-    assert_eq!(s.client.get(s.url("/sources")).send().await.unwrap().status(), 401);
+    assert_eq!(
+        s.client
+            .get(s.url("/sources"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        401
+    );
     let res = authed("/sources/nope").send().await.unwrap();
     assert_eq!(res.status(), 404);
     assert_eq!(res.headers()["content-type"], "application/problem+json");
     let p: Value = res.json().await.unwrap();
-    assert!(p["detail"].as_str().unwrap().contains("sources: cam"), "{p}");
+    assert!(
+        p["detail"].as_str().unwrap().contains("sources: cam"),
+        "{p}"
+    );
 
     let ws = |q: &str| format!("ws://{}/sources/cam/watch{q}", s.addr);
     let status = |r: Result<_, tokio_tungstenite::tungstenite::Error>| match r {
@@ -257,21 +379,45 @@ async fn unknown_sources_bad_formats_and_keys_are_refused() {
         Err(tokio_tungstenite::tungstenite::Error::Http(res)) => res.status().as_u16(),
         Err(e) => panic!("{e}"),
     };
-    assert_eq!(status(tokio_tungstenite::connect_async(ws("")).await.map(|_| ())), 401);
     assert_eq!(
-        status(tokio_tungstenite::connect_async(ws("?access_token=k3y&format=exr")).await.map(|_| ())),
+        status(tokio_tungstenite::connect_async(ws("")).await.map(|_| ())),
+        401
+    );
+    assert_eq!(
+        status(
+            tokio_tungstenite::connect_async(ws("?access_token=k3y&format=exr"))
+                .await
+                .map(|_| ())
+        ),
         400
     );
     assert_eq!(
-        status(tokio_tungstenite::connect_async(format!("ws://{}/sources/nope/watch?access_token=k3y", s.addr)).await.map(|_| ())),
+        status(
+            tokio_tungstenite::connect_async(format!(
+                "ws://{}/sources/nope/watch?access_token=k3y",
+                s.addr
+            ))
+            .await
+            .map(|_| ())
+        ),
         404
     );
-    let (ws_ok, _) = tokio_tungstenite::connect_async(ws("?access_token=k3y")).await.unwrap();
+    let (ws_ok, _) = tokio_tungstenite::connect_async(ws("?access_token=k3y"))
+        .await
+        .unwrap();
     drop(ws_ok);
 
     // a server without sources lists none
     let none = Server::start(&[]).await;
-    let v: Value = none.client.get(none.url("/sources")).send().await.unwrap().json().await.unwrap();
+    let v: Value = none
+        .client
+        .get(none.url("/sources"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(v["sources"], serde_json::json!([]));
     none.stop().await;
     s.stop().await;
@@ -301,7 +447,10 @@ async fn shutdown_ends_every_ffmpeg_and_closes_viewers() {
     let stopping = tokio::spawn(s.stop());
     // the viewer is told the server is going away
     let close = loop {
-        match tokio::time::timeout(Duration::from_secs(5), w.next()).await.expect("closed within 5 s") {
+        match tokio::time::timeout(Duration::from_secs(5), w.next())
+            .await
+            .expect("closed within 5 s")
+        {
             Some(Ok(Message::Close(c))) => break c,
             Some(Ok(_)) => continue,
             other => panic!("{other:?}"),
@@ -312,4 +461,79 @@ async fn shutdown_ends_every_ffmpeg_and_closes_viewers() {
     stopping.await.unwrap();
     assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
     assert_eq!(ffmpegs_naming(&format!("127.0.0.1:{port}")), 0);
+}
+
+/// `client stream --input URL`: a live UDP feed decoded on the client machine, sent over
+/// `/stream`; every answered frame written in sending order, the summary counts them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn client_stream_sends_a_live_feed() {
+    let s = Server::start(&[]).await;
+    let port = free_udp_port();
+    let _sender = Sender::start(port);
+    let dir = tempfile::tempdir().unwrap();
+    let out = tokio::process::Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+        .args(["client", "stream", "--server", &s.base, "--mode", "enhance"])
+        .args([
+            "--method",
+            "whitebalance",
+            "--frames",
+            "6",
+            "--sidecar",
+            "--timeout",
+            "20",
+        ])
+        .arg("--input")
+        .arg(format!("udp://127.0.0.1:{port}"))
+        .arg("-o")
+        .arg(dir.path())
+        .output();
+    let out = tokio::time::timeout(Duration::from_secs(30), out)
+        .await
+        .unwrap()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let sum: Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(sum["sent"], 6, "{sum}");
+    let answered = sum["answered"].as_u64().unwrap();
+    assert!(
+        answered >= 1 && answered + sum["failed"].as_u64().unwrap() <= 6,
+        "{sum}"
+    );
+    // the last frame sent is always answered
+    let last = dir.path().join("000005.png");
+    let img = image::open(&last).unwrap_or_else(|e| panic!("{}: {e}\n{stderr}", last.display()));
+    assert_eq!((img.width(), img.height()), (160, 120));
+    let meta: Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("000005.png.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["frame"], 5);
+    assert_eq!(
+        meta["headers"]["x-enhance-method"], "whitebalance",
+        "{meta}"
+    );
+
+    // a feed that cannot be opened is a clear failure, exit 1
+    let bad = tokio::process::Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+        .args([
+            "client",
+            "stream",
+            "--server",
+            &s.base,
+            "--input",
+            "nosuch://x",
+            "-o",
+        ])
+        .arg(dir.path())
+        .output()
+        .await
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        e.contains("no frame from 'nosuch://x'") && e.contains("Protocol not found"),
+        "{e}"
+    );
+    s.stop().await;
 }
