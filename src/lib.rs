@@ -4,8 +4,9 @@
 //! Dependencies point one way:
 //! `enhance`, `depth`, `eval` (pure mathematics over buffers, no I/O, no async) ←
 //! `codec` (bytes ↔ buffers, under limits) ← `engine` (ONNX Runtime, manifests, bounded pools) ←
-//! `pipeline` (the operations the CLI and the server share) ← `http` ← `client` (which
-//! shares the server's wire types), `cli`.
+//! `pipeline` (the operations the CLI and the server share) ← `source` (live camera feeds
+//! through ffmpeg, processed by the pipeline) ← `http` ← `client` (which shares the server's
+//! wire types and the feed reader), `cli`.
 
 pub mod cli;
 pub mod client;

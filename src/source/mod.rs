@@ -226,7 +226,7 @@ pub fn check_config(sources: &[SourceSpec], stall_s: f64) -> Result<(), String> 
             return Err(format!("two sources are named '{}'", s.name));
         }
     }
-    if !(stall_s.is_finite() && stall_s >= 0.05 && stall_s < 1e6) {
+    if !(0.05..1e6).contains(&stall_s) {
         return Err(format!(
             "--source-stall-s must be a number of seconds ≥ 0.05, got {stall_s}"
         ));

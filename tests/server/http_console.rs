@@ -296,7 +296,10 @@ fn base64_decode(text: &str) -> Vec<u8> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
     let kind = Browser::from_env();
-    let s = Server::start(&["--workers", "1"]).await;
+    // A camera source waits on its UDP port (costing nothing) until the Camera step sends to it.
+    let cam_port = crate::http_sources::free_udp_port();
+    let cam = format!("cam=udp://127.0.0.1:{cam_port},mode=enhance,method=whitebalance");
+    let s = Server::start(&["--workers", "1", "--source", &cam, "--source-stall-s", "1"]).await;
     let driver = start_driver(kind).await;
     // Kept after the test so the screenshots can be looked at.
     let dir = tempfile::Builder::new()
@@ -655,6 +658,42 @@ async fn headless_browser_uploads_an_image_and_runs_a_live_stream() {
         let recorded = js(&browser, "return Number(document.getElementById('record-count').textContent)").await;
         assert_eq!(recorded, json!(answered), "every answer is kept (under the last-N limit)");
         screenshot(&browser, &dir, "6-live.png").await;
+
+        // Camera: the feed the server pulls itself, listed and watched.
+        let _sender = crate::http_sources::Sender::start(cam_port);
+        browser.find(Locator::Id("tab-camera")).await.unwrap().click().await.unwrap();
+        wait_until(
+            &browser,
+            "the camera source live in the list",
+            "const c = document.querySelector('#cameras .source-state'); return !!c && c.dataset.state === 'live';",
+            Duration::from_secs(20),
+        )
+        .await;
+        browser
+            .find(Locator::Css("#cameras button[data-watch='cam']"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        wait_until(
+            &browser,
+            "three watched frames",
+            "return window.aquadepthCamera.received >= 3",
+            Duration::from_secs(20),
+        )
+        .await;
+        let shown = js(
+            &browser,
+            "const i = document.getElementById('camera-out'); \
+             return [i.naturalWidth, i.naturalHeight, window.aquadepthCamera.last.source, \
+                     window.aquadepthCamera.last.mode, document.getElementById('camera-caption').textContent];",
+        )
+        .await;
+        let shown = shown.as_array().unwrap();
+        assert_eq!(shown[..4], [json!(160), json!(120), json!("cam"), json!("enhance")], "{shown:?}");
+        assert!(shown[4].as_str().unwrap().contains("160×120"), "{shown:?}");
+        screenshot(&browser, &dir, "7-camera.png").await;
 
         let errors = page_errors(kind, &driver, &browser).await;
         assert!(errors.is_empty(), "page errors in {kind:?}: {errors:#?}");

@@ -17,7 +17,7 @@ type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 /// A loopback UDP port nobody uses now.
-fn free_udp_port() -> u16 {
+pub fn free_udp_port() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -26,10 +26,10 @@ fn free_udp_port() -> u16 {
 }
 
 /// An ffmpeg sending a 10 fps 160×120 H.264 test pattern as MPEG-TS to `port`; killed on drop.
-struct Sender(Child);
+pub struct Sender(Child);
 
 impl Sender {
-    fn start(port: u16) -> Sender {
+    pub fn start(port: u16) -> Sender {
         let child = Command::new("ffmpeg")
             .args([
                 "-hide_banner",
@@ -536,4 +536,35 @@ async fn client_stream_sends_a_live_feed() {
         "{e}"
     );
     s.stop().await;
+}
+
+/// `serve` refuses a bad `--source` before it starts: exit 2 with the reason.
+#[test]
+fn serve_refuses_bad_sources_with_exit_2() {
+    for (args, want) in [
+        (vec!["--source", "cam"], "NAME=URL"),
+        (
+            vec!["--source", "cam=udp://127.0.0.1:9,fps=-1"],
+            "(0, 1000]",
+        ),
+        (
+            vec![
+                "--source",
+                "a=udp://127.0.0.1:9",
+                "--source",
+                "a=udp://127.0.0.1:10",
+            ],
+            "two sources are named 'a'",
+        ),
+        (vec!["--source-stall-s", "0"], "--source-stall-s"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+            .args(["serve", "--addr", "127.0.0.1:0"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
 }

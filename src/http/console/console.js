@@ -663,9 +663,109 @@ function startLive() {
   };
 }
 
+// ---------------------------------------------------------------- camera: /sources
+// The browser test reads what was shown back from `window.aquadepthCamera`.
+window.aquadepthCamera = { received: 0, last: null };
+
+async function refreshCameras() {
+  let list;
+  try {
+    list = await (await api("/sources")).json();
+  } catch (e) {
+    showError(e.message);
+    return;
+  }
+  const sources = list.sources || [];
+  $("cameras-none").hidden = sources.length > 0;
+  $("cameras").hidden = sources.length === 0;
+  const body = $("cameras").tBodies[0];
+  body.replaceChildren();
+  for (const s of sources) {
+    const row = body.insertRow();
+    const cell = (text) => { const c = row.insertCell(); c.textContent = text; return c; };
+    cell(s.name).title = s.url;
+    const st = cell(s.state);
+    st.dataset.state = s.state;
+    st.className = "source-state";
+    cell(s.mode === "depth" ? `depth (${s.model || "default model"})` : `enhance (${s.method})`);
+    cell(s.width ? `${s.width}×${s.height}` : "–");
+    cell(`${s.fps_in.toFixed(1)} / ${s.fps_out.toFixed(1)}`);
+    cell(String(s.frames_dropped));
+    cell(s.latency_ms == null ? "–" : s.latency_ms.toFixed(0));
+    cell(String(s.viewers));
+    cell(s.last_error || "").className = "source-error";
+    const b = document.createElement("button");
+    b.type = "button";
+    b.textContent = state.camera && state.camera.name === s.name ? "Watching" : "Watch";
+    b.dataset.watch = s.name;
+    b.addEventListener("click", () => watchCamera(s.name));
+    row.insertCell().append(b);
+  }
+}
+
+function stopCamera() {
+  if (state.camera) {
+    state.camera.ws.close();
+    state.camera = null;
+  }
+  $("camera-stop").disabled = true;
+  $("camera-name").textContent = "–";
+}
+
+function watchCamera(name) {
+  stopCamera();
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  const q = new URLSearchParams({ format: $("camera-format").value });
+  if (state.key) q.set("access_token", state.key);
+  const ws = new WebSocket(`${proto}//${location.host}/sources/${encodeURIComponent(name)}/watch?${q}`);
+  ws.binaryType = "blob";
+  const cam = { name, ws, meta: null, received: 0, skipped: 0 };
+  state.camera = cam;
+  window.aquadepthCamera = { received: 0, last: null };
+  $("camera-name").textContent = name;
+  $("camera-stop").disabled = false;
+  $("camera-received").textContent = "0";
+  $("camera-skipped").textContent = "0";
+  ws.onmessage = (ev) => {
+    if (typeof ev.data === "string") {
+      cam.meta = JSON.parse(ev.data);
+      return;
+    }
+    const m = cam.meta;
+    cam.meta = null;
+    if (!m) return;
+    cam.received += 1;
+    cam.skipped += m.skipped;
+    $("camera-out").src = setUrl("camera", ev.data);
+    $("camera-frame").textContent = String(m.frame);
+    $("camera-received").textContent = String(cam.received);
+    $("camera-skipped").textContent = String(cam.skipped);
+    $("camera-latency").textContent = m.latency_ms.toFixed(0);
+    $("camera-caption").textContent = `${m.source} · ${m.mode === "depth" ? "depth colour map" : "enhanced"} · ${m.width}×${m.height}`;
+    window.aquadepthCamera = { received: cam.received, last: m };
+  };
+  ws.onclose = (ev) => {
+    if (state.camera !== cam) return;
+    state.camera = null;
+    $("camera-stop").disabled = true;
+    if (ev.code !== 1000 && ev.code !== 1005) showError(`watching ${name} ended: ${ev.reason || "connection closed"} (${ev.code})`);
+  };
+  refreshCameras();
+}
+
 // ---------------------------------------------------------------- tabs, keys, wiring
+const TABS = ["upload", "live", "camera"];
+
 function selectTab(which) {
-  for (const name of ["upload", "live"]) {
+  if (state.cameraPoll) clearInterval(state.cameraPoll);
+  state.cameraPoll = null;
+  if (which === "camera") {
+    refreshCameras();
+    state.cameraPoll = setInterval(refreshCameras, 2000);
+  }
+  // The request options do not apply to a source: its --source line fixed them.
+  document.querySelector(".controls").hidden = which === "camera";
+  for (const name of TABS) {
     const tab = $(`tab-${name}`);
     const on = name === which;
     tab.setAttribute("aria-selected", String(on));
@@ -675,17 +775,20 @@ function selectTab(which) {
 }
 
 function init() {
-  $("tab-upload").addEventListener("click", () => selectTab("upload"));
-  $("tab-live").addEventListener("click", () => selectTab("live"));
-  for (const id of ["tab-upload", "tab-live"]) {
-    $(id).addEventListener("keydown", (e) => {
-      if (e.key === "ArrowRight" || e.key === "ArrowLeft") {
-        const other = id === "tab-upload" ? "live" : "upload";
-        selectTab(other);
-        $(`tab-${other}`).focus();
-      }
+  TABS.forEach((name, i) => {
+    const tab = $(`tab-${name}`);
+    tab.addEventListener("click", () => selectTab(name));
+    tab.addEventListener("keydown", (e) => {
+      const step = e.key === "ArrowRight" ? 1 : e.key === "ArrowLeft" ? -1 : 0;
+      if (!step) return;
+      const other = TABS[(i + step + TABS.length) % TABS.length];
+      selectTab(other);
+      $(`tab-${other}`).focus();
     });
-  }
+  });
+  $("cameras-refresh").addEventListener("click", refreshCameras);
+  $("camera-stop").addEventListener("click", stopCamera);
+  $("camera-format").addEventListener("change", () => { if (state.camera) watchCamera(state.camera.name); });
   $("run").addEventListener("click", runUpload);
   // With seathru, picking an image waits for Run, as the range file usually comes second.
   // The mask input is there only with refine=mask, and the mask comes second too.
