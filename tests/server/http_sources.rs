@@ -30,6 +30,15 @@ pub struct Sender(Child);
 
 impl Sender {
     pub fn start(port: u16) -> Sender {
+        Sender::spawn("mpegts", &format!("udp://127.0.0.1:{port}?pkt_size=1316"))
+    }
+
+    /// RTP/H.264 as BlueOS sends it (payload type 96, no SDP handed over).
+    pub fn start_rtp(port: u16) -> Sender {
+        Sender::spawn("rtp", &format!("rtp://127.0.0.1:{port}"))
+    }
+
+    fn spawn(format: &str, url: &str) -> Sender {
         let child = Command::new("ffmpeg")
             .args([
                 "-hide_banner",
@@ -52,9 +61,8 @@ impl Sender {
                 "-g",
                 "10",
                 "-f",
-                "mpegts",
             ])
-            .arg(format!("udp://127.0.0.1:{port}?pkt_size=1316"))
+            .args([format, url])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .spawn()
@@ -246,6 +254,24 @@ async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
         2.0
     );
     drop((a, b, d));
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_rtp_h264_feed_goes_live_without_an_sdp_file() {
+    let port = free_udp_port();
+    let spec = format!("rov=rtp://127.0.0.1:{port},mode=enhance,method=none");
+    let s = Server::start(&["--source", &spec]).await;
+    let _sender = Sender::start_rtp(port);
+    let live = wait_for(&s, "rov", Duration::from_secs(10), |v| v["state"] == "live").await;
+    assert_eq!(
+        (live["width"].as_u64(), live["height"].as_u64()),
+        (Some(160), Some(120))
+    );
+    let mut w = viewer(&s, "/sources/rov/watch?format=png").await;
+    let (m, _) = next_frame(&mut w).await;
+    assert_eq!(m["source"], "rov");
+    drop(w);
     s.stop().await;
 }
 
