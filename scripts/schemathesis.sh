@@ -44,7 +44,10 @@ trap cleanup EXIT
 key="st-$(od -An -N8 -tx8 /dev/urandom | tr -d ' ')"
 echo "$key" >"$work/keys"
 port="$("$PYTHON" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')"
+# One live source (`rov`, the documented example name) so GET /sources/{name} has a 200 to
+# reach; nothing sends to its port, so its ffmpeg just waits (or, without ffmpeg, it reports that).
 "$BIN" serve --addr "127.0.0.1:$port" --api-keys-file "$work/keys" --log-format json \
+    --source "rov=udp://127.0.0.1:$port" \
     >"$work/server.log" 2>&1 &
 server_pid=$!
 for _ in $(seq 1 300); do

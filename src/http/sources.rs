@@ -73,7 +73,7 @@ fn find(state: &AppState, name: &str) -> Result<Arc<Source>, ApiError> {
     path = "/sources/{name}",
     tag = "sources",
     summary = "One live camera source",
-    params(("name" = String, Path, description = "The source's name")),
+    params(("name" = String, Path, description = "The source's name", example = "rov")),
     responses((status = 200, description = "The source", body = SourceStatus))
 )]
 pub async fn one(
@@ -115,7 +115,7 @@ fn watch_format(q: &WatchQuery) -> Result<ImageFormat, ApiError> {
         (JSON `{frame, source, mode, width, height, latency_ms, dropped, skipped, content_type, bytes}`) followed by one binary \
         message (JPEG or PNG; a depth source as an inferno colour map). A viewer that reads slowly skips frames and slows \
         nobody else. Any number of viewers may watch one source.",
-    params(("name" = String, Path, description = "The source's name"), WatchQuery),
+    params(("name" = String, Path, description = "The source's name", example = "rov"), WatchQuery),
     responses((status = 101, description = "Switching protocols: the WebSocket is open"))
 )]
 pub async fn watch(
