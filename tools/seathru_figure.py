@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Rebuild docs/seathru-flsea.jpg: FLSea dev frames as they are and as aquadepth restores them.
 
-Columns: the raw frame, `fusion`, `ancuti`, `seathru` from the frame's measured depth map and
+Columns: the raw frame, `fusion`, `ancuti2018`, `seathru` from the frame's measured depth map and
 `seathru` from its SLAM-like range points (320x240 frame). Every restored column is the output
 of `aquadepth enhance`; the raw column is the camera frame, downscaled. The frames are read from
 ../shared/data at run time (they are not part of the repository).
@@ -21,7 +21,7 @@ from PIL import Image
 from contact_sheet import contact_sheet
 
 FRAMES = ("0000", "0005", "0010")
-COLUMNS = ("raw", "fusion", "ancuti", "seathru (depth map)", "seathru (points)")
+COLUMNS = ("raw", "fusion", "ancuti2018", "seathru (depth map)", "seathru (points)")
 W, H = 320, 201
 
 
@@ -38,7 +38,7 @@ def main():
             rgb = d / "rgb" / f"{stem}.tiff"
             runs = [
                 ["--method", "fusion"],
-                ["--method", "ancuti"],
+                ["--method", "ancuti2018"],
                 ["--method", "seathru", "--depth", str(d / "depth" / f"{stem}_depth.tif")],
                 ["--method", "seathru", "--points", str(d / "features" / f"{stem}_features.csv"),
                  "--points-frame", "320x240"],

@@ -110,7 +110,7 @@ def main():
     ap.add_argument("--scenes", required=True)
     ap.add_argument("--frames", type=int, default=6)
     ap.add_argument("--first", type=int, default=0, help="skip this many range maps (selection vs confirmation sets)")
-    ap.add_argument("--methods", default="none,whitebalance,fusion,ancuti,seathru")
+    ap.add_argument("--methods", default="none,whitebalance,fusion,ancuti2018,seathru")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--points", type=int, default=0, help="also run seathru from this many range points sampled from the map (method seathru-points)")
     args = ap.parse_args()

@@ -26,7 +26,7 @@ pub struct ModelArgs {
     /// folder / manifest file.
     #[arg(long, default_value = PRIOR)]
     pub model: String,
-    /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti.
+    /// Enhancement before the model: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti, ancuti2018.
     #[arg(long, default_value = "fusion")]
     pub enhance: Method,
     /// Refinement of the model's map: guided (the image's I channel as guide), none, or mask

@@ -18,7 +18,7 @@ pub struct EnhanceArgs {
     /// Output file; its extension picks the format: .png, .jpg or .jpeg.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti;
+    /// Where the pipeline stops: none, compensate, whitebalance, ghe, unsharp, fusion, ancuti, ancuti2018;
     /// or seathru (depth-aware restoration, needs a range source).
     #[arg(long, default_value = "fusion")]
     pub method: Method,

@@ -1,6 +1,14 @@
-//! Method `ancuti`: the full multi-scale fusion of Ancuti, Ancuti, De Vleeschouwer & Bekaert,
-//! "Color Balance and Fusion for Underwater Image Enhancement" (IEEE TIP 2018), of which the
-//! paper's `fusion` (SPEC §1 step 4) is a single-scale simplification.
+//! Methods `ancuti` and `ancuti2018`, after Ancuti, Ancuti, De Vleeschouwer & Bekaert,
+//! "Color Balance and Fusion for Underwater Image Enhancement" (IEEE TIP 2018).
+//!
+//! **`ancuti`** is that paper's colour-balance half with constants chosen on voted-reference
+//! data: the red channel compensated as its eq. 4 does (not the blue: [`BALANCE_COMPENSATE_BLUE`]),
+//! then SPEC §1's Gray-World-guided white balance with saturation [`BALANCE_ALPHA`]. Its fusion
+//! half is left out, because on both shared voted-reference sets (55 pairs) every amount of it
+//! cost PSNR; the selection and the tables are in docs/enhancement.md, "Choosing `ancuti`".
+//!
+//! **`ancuti2018`** is the full multi-scale fusion, described below, of which the paper's
+//! `fusion` (SPEC §1 step 4) is a single-scale simplification.
 //!
 //! From the white-balanced image `I` (SPEC §1 steps 1–2: red and, with `compensate_blue`,
 //! blue compensation, then the Gray-World-guided colour balance), two inputs are derived:
@@ -27,7 +35,16 @@ use crate::eval::quality::srgb_decode;
 use image::RgbImage;
 use multiversion::multiversion;
 
-/// Exponent of the gamma-corrected input.
+/// `ancuti` compensates the red channel only, as Ancuti et al. 2018's eq. 4 does (the
+/// pipeline's default also compensates blue). Chosen with [`BALANCE_ALPHA`] on uieb-dev and
+/// confirmed on LSUI, and the other way round: both directions pick the same pair.
+pub const BALANCE_COMPENSATE_BLUE: bool = false;
+/// Saturation fraction of `ancuti`'s white balance (the pipeline's default is 0.005): clipping
+/// fewer pixels stretches less, and both sets' references have a lower spread than the default
+/// white balance gives. Chosen from {0.001, …, 0.005} as above.
+pub const BALANCE_ALPHA: f32 = 0.003;
+
+/// Exponent of the gamma-corrected input of `ancuti2018`.
 pub const GAMMA: f32 = 1.2;
 /// Regularisation δ of the normalised weights (the paper's 0.1).
 pub const DELTA: f32 = 0.1;

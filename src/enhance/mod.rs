@@ -70,7 +70,13 @@ pub enum Method {
     Ghe,
     Unsharp,
     Fusion,
+    /// Ancuti et al. 2018's colour balance with constants that hold on voted-reference data
+    /// it was not tuned on: red-only compensation, then the white balance with saturation
+    /// [`ancuti::BALANCE_ALPHA`] (docs/enhancement.md, "Choosing `ancuti`").
     Ancuti,
+    /// The full multi-scale fusion of Ancuti et al. 2018 on the white-balanced image
+    /// ([`ancuti::fuse`]): more local contrast, lower PSNR against voted references.
+    Ancuti2018,
     /// Depth-aware restoration (SPEC §8, [`seathru`]): needs a range source, so it is not a
     /// step of [`enhance`]; the pipeline runs it with the request's range.
     Seathru,
@@ -89,6 +95,7 @@ impl Method {
         Method::Unsharp,
         Method::Fusion,
         Method::Ancuti,
+        Method::Ancuti2018,
     ];
 
     /// Whether the method needs the frame's range (`seathru`).
@@ -269,6 +276,19 @@ fn run(img: &RgbImage, params: &EnhanceParams, exec: Exec<'_>) -> Result<RgbImag
         return Err(EnhanceError::TooLarge(pixels));
     }
     if params.method == Method::Ancuti {
+        // The colour balance alone: compensation and saturation are the method's own constants.
+        return run(
+            img,
+            &EnhanceParams {
+                method: Method::Whitebalance,
+                compensate_blue: ancuti::BALANCE_COMPENSATE_BLUE,
+                alpha: ancuti::BALANCE_ALPHA,
+                ..*params
+            },
+            exec,
+        );
+    }
+    if params.method == Method::Ancuti2018 {
         let wb = run(
             img,
             &EnhanceParams {

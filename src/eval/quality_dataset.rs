@@ -14,14 +14,15 @@ use serde::Serialize;
 use serde::ser::SerializeMap;
 use std::collections::BTreeMap;
 
-/// The default `--compare` list: the raw image, the paper's methods and `ancuti`.
-pub const DEFAULT_METHODS: [Method; 6] = [
+/// The default `--compare` list: the raw image, the paper's methods, `ancuti` and `ancuti2018`.
+pub const DEFAULT_METHODS: [Method; 7] = [
     Method::None,
     Method::Whitebalance,
     Method::Ghe,
     Method::Unsharp,
     Method::Fusion,
     Method::Ancuti,
+    Method::Ancuti2018,
 ];
 
 /// An image and, when references are given, its reference (file names in their folders).

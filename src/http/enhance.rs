@@ -26,10 +26,10 @@ pub struct EnhanceQuery {
     /// Where the pipeline stops (default `fusion`).
     #[param(value_type = Option<Method>)]
     pub method: Option<String>,
-    /// Gaussian σ of the unsharp step and of `ancuti`'s sharpened input (default 2.0; finite, 0 ≤ σ ≤ 64).
+    /// Gaussian σ of the unsharp step and of `ancuti2018`'s sharpened input (default 2.0; finite, 0 ≤ σ ≤ 64).
     #[param(minimum = 0.0, maximum = 64.0, example = 2.0)]
     pub sigma: Option<f32>,
-    /// Compensate the blue channel too (default true).
+    /// Compensate the blue channel too (default true; `ancuti` always compensates red only).
     pub compensate_blue: Option<bool>,
     /// Output format; overrides `Accept` (default `png`).
     #[param(value_type = Option<ImageFormat>)]
@@ -155,8 +155,9 @@ pub fn response_headers_with(
     tag = "inference",
     summary = "Enhance an underwater image",
     description = "Restores colour and contrast with the paper's pipeline (compensate → white balance → GHE | unsharp → fusion), \
-        stopping at `method`; `ancuti` is the full multi-scale fusion of Ancuti et al. 2018. Without range, `whitebalance` is the safest choice \
-        (best on UIEB voted references, within 0.8 dB of `ancuti` on LSUI; docs/enhancement.md has both tables and why). \
+        stopping at `method`. Without range, `ancuti` is the best choice: Ancuti et al. 2018's colour balance (red-only compensation, a gentler white balance), \
+        0.6–0.9 dB over `whitebalance` on both shared voted-reference sets (UIEB and LSUI; docs/enhancement.md has the tables and how its constants were chosen); \
+        `ancuti2018` is that paper's full multi-scale fusion (more local contrast, lower PSNR against voted references). \
         `seathru` restores colour physically from the range (SPEC §8): give exactly one of a multipart `depth` part (metric map), a `points` part (range points), \
         or `range_min` and `range_max` (metres, for the model's relative map, labelled approximate); without one it is a 422 naming them. The image is the raw body (`image/png`, `image/jpeg`, `image/tiff`, `image/webp`, or \
         `application/octet-stream`, `application/x-www-form-urlencoded` as curl sends it, or no `Content-Type`; the format is sniffed from the bytes) or the multipart field `image`. The output format is \

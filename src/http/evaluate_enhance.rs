@@ -47,7 +47,7 @@ impl Serialize for MethodScores {
     "kind": "enhance", "width": 640, "height": 480, "reference": true,
     "results": {
         "none": {"psnr": 14.41, "ssim": 0.8475, "uiqm": 1.92, "uciqe": 21.3},
-        "ancuti": {"psnr": 23.9, "ssim": 0.958, "uiqm": 3.01, "uciqe": 30.2}
+        "ancuti": {"psnr": 23.99, "ssim": 0.959, "uiqm": 0.654, "uciqe": 30.3}
     }
 }))]
 pub struct EnhanceQuality {

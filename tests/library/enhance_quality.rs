@@ -227,7 +227,7 @@ fn scores_and_their_mean() {
 // ---- ancuti -------------------------------------------------------------------------------
 
 #[test]
-fn ancuti_restores_a_known_colour_cast_better_than_whitebalance() {
+fn ancuti2018_restores_a_known_colour_cast_better_than_whitebalance() {
     let (w, h) = (160, 120);
     let clean = synthetic::clean_scene(w, h);
     let depth = synthetic::depth_map(w, h);
@@ -244,48 +244,108 @@ fn ancuti_restores_a_known_colour_cast_better_than_whitebalance() {
     };
     let raw = quality::psnr(&frame, &clean).unwrap();
     let wb = quality::psnr(&run(Method::Whitebalance), &clean).unwrap();
-    let anc = quality::psnr(&run(Method::Ancuti), &clean).unwrap();
+    let anc = quality::psnr(&run(Method::Ancuti2018), &clean).unwrap();
     let fus = quality::psnr(&run(Method::Fusion), &clean).unwrap();
     assert!(
         anc > wb && wb > raw,
-        "raw {raw:.2}, whitebalance {wb:.2}, ancuti {anc:.2}"
+        "raw {raw:.2}, whitebalance {wb:.2}, ancuti2018 {anc:.2}"
     );
-    assert!(anc > fus, "fusion {fus:.2}, ancuti {anc:.2}");
+    assert!(anc > fus, "fusion {fus:.2}, ancuti2018 {anc:.2}");
     let ssim = |m| quality::ssim(&run(m), &clean).unwrap();
-    assert!(ssim(Method::Ancuti) > ssim(Method::Fusion));
+    assert!(ssim(Method::Ancuti2018) > ssim(Method::Fusion));
+}
+
+/// `ancuti` is Ancuti et al. 2018's colour balance with its own constants: exactly the white
+/// balance after red-only compensation with saturation 0.003, whatever the request's
+/// `compensate_blue` and `alpha` say.
+#[test]
+fn ancuti_is_the_colour_balance_with_its_own_constants() {
+    use aquadepth::enhance::ancuti::{BALANCE_ALPHA, BALANCE_COMPENSATE_BLUE};
+    assert_eq!((BALANCE_ALPHA, BALANCE_COMPENSATE_BLUE), (0.003, false));
+    let (w, h) = (160, 120);
+    let frame = synthetic::underwater(
+        &synthetic::clean_scene(w, h),
+        &synthetic::depth_map(w, h),
+        synthetic::Water::default(),
+    );
+    let wb = enhance(
+        &frame,
+        &EnhanceParams {
+            method: Method::Whitebalance,
+            compensate_blue: false,
+            alpha: 0.003,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for (compensate_blue, alpha) in [(true, 0.005), (false, 0.01), (true, 0.2)] {
+        let anc = enhance(
+            &frame,
+            &EnhanceParams {
+                method: Method::Ancuti,
+                compensate_blue,
+                alpha,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(anc, wb, "compensate_blue {compensate_blue}, alpha {alpha}");
+    }
+    // and it is not the default white balance, nor the fusion
+    let default_wb = enhance(
+        &frame,
+        &EnhanceParams {
+            method: Method::Whitebalance,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_ne!(wb, default_wb);
+    let fused = enhance(
+        &frame,
+        &EnhanceParams {
+            method: Method::Ancuti2018,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_ne!(wb, fused);
 }
 
 #[test]
 fn ancuti_is_a_method_everywhere_names_are_parsed() {
     assert_eq!("ancuti".parse::<Method>().unwrap(), Method::Ancuti);
-    assert!(Method::ALL.contains(&Method::Ancuti));
+    assert_eq!("ancuti2018".parse::<Method>().unwrap(), Method::Ancuti2018);
+    assert!(Method::ALL.contains(&Method::Ancuti) && Method::GLOBAL.contains(&Method::Ancuti2018));
     let err = "ancuti2".parse::<Method>().unwrap_err().to_string();
     assert!(err.contains("ancuti"), "{err}");
     // Small and degenerate frames keep their size and never panic.
-    for (w, h) in [(1, 1), (2, 1), (1, 5), (3, 3), (17, 9)] {
-        let img = textured(w, h, 3);
+    for method in [Method::Ancuti, Method::Ancuti2018] {
+        for (w, h) in [(1, 1), (2, 1), (1, 5), (3, 3), (17, 9)] {
+            let img = textured(w, h, 3);
+            let out = enhance(
+                &img,
+                &EnhanceParams {
+                    method,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            assert_eq!(out.dimensions(), (w, h));
+        }
+        // A flat frame stays flat (nothing to sharpen, one colour to balance).
+        let flat = RgbImage::from_pixel(20, 20, Rgb([40, 120, 160]));
         let out = enhance(
-            &img,
+            &flat,
             &EnhanceParams {
-                method: Method::Ancuti,
+                method,
                 ..Default::default()
             },
         )
         .unwrap();
-        assert_eq!(out.dimensions(), (w, h));
+        let first = *out.get_pixel(0, 0);
+        assert!(out.pixels().all(|p| *p == first), "{method:?} {first:?}");
     }
-    // A flat frame stays flat (nothing to sharpen, one colour to balance).
-    let flat = RgbImage::from_pixel(20, 20, Rgb([40, 120, 160]));
-    let out = enhance(
-        &flat,
-        &EnhanceParams {
-            method: Method::Ancuti,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let first = *out.get_pixel(0, 0);
-    assert!(out.pixels().all(|p| *p == first), "{first:?}");
 }
 
 // ---- dataset runner and CLI ---------------------------------------------------------------

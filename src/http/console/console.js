@@ -92,8 +92,9 @@ async function refreshStatus() {
 // Hints shown beside names the page knows; any other name the server offers appears plain.
 const HINTS = {
   fusion: "the paper's",
-  whitebalance: "safest without range",
-  ancuti: "best on LSUI only",
+  whitebalance: "the paper's step 2",
+  ancuti: "best on voted references",
+  ancuti2018: "full fusion, more local contrast",
   seathru: "needs range",
   guided: "default",
   mask: "the UDepth authors', needs a mask",
