@@ -979,61 +979,30 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
         fps: c.fps,
         reply_timeout: secs(c.server.timeout, "timeout")?,
     };
-    let mut failed = Vec::new();
-    let mut latencies = Vec::new();
-    let mut write_error = None;
+    let mut rec = StreamRecorder {
+        sidecar: c.sidecar,
+        failed: Vec::new(),
+        latencies: Vec::new(),
+        write_error: None,
+        place: Box::new(|frame| {
+            (
+                inputs[frame].output(&c.output, ext),
+                inputs[frame].path.clone(),
+            )
+        }),
+    };
     let load = |i: usize| {
         let p = inputs[i].path.clone();
         async move { tokio::fs::read(p).await.map(Bytes::from) }
     };
     let report = client
-        .stream(inputs.len(), load, &opts, |event| match event {
-            StreamEvent::Answered {
-                frame,
-                meta,
-                bytes,
-                latency,
-            } => {
-                let out = inputs[frame].output(&c.output, ext);
-                latencies.push(latency.as_secs_f64() * 1e3);
-                let mut written = files::write_atomic(&out, &bytes);
-                if c.sidecar && written.is_ok() {
-                    let text = serde_json::to_vec_pretty(&meta).expect("JSON serialises");
-                    written = files::write_atomic(&sidecar_of(&out), &text);
-                }
-                match written {
-                    Ok(()) => eprintln!(
-                        "frame {frame} {} -> {}",
-                        inputs[frame].path.display(),
-                        out.display()
-                    ),
-                    Err(e) => {
-                        write_error
-                            .get_or_insert_with(|| format!("cannot write {}: {e}", out.display()));
-                    }
-                }
-            }
-            StreamEvent::Failed { frame, error } => {
-                eprintln!(
-                    "FAILED frame {frame} {}: {error}",
-                    inputs[frame].path.display()
-                );
-                failed.push(Failure {
-                    input: inputs[frame].path.clone(),
-                    status: error.status(),
-                    error: error.to_string(),
-                });
-            }
-        })
+        .stream(inputs.len(), load, &opts, |event| rec.event(event))
         .await
         .map_err(|e| match e {
             ClientError::Config(m) => usage(m),
             other => Fail::Run(other.to_string()),
         })?;
-    if let Some(e) = write_error {
-        return Err(Fail::Run(e));
-    }
-    print_stream_summary(report, failed, latencies)
+    rec.finish(report)
 }
 
 fn print_stream_summary(
@@ -1057,6 +1026,62 @@ fn print_stream_summary(
         serde_json::to_string(&summary).expect("a summary serialises")
     );
     Ok(ok)
+}
+
+/// What `client stream` keeps of the events: answers written (with their sidecars), failures
+/// and latencies for the summary, the first write error.
+struct StreamRecorder<'a> {
+    sidecar: bool,
+    failed: Vec<Failure>,
+    latencies: Vec<f64>,
+    write_error: Option<String>,
+    /// Frame number → (where its answer goes, how the frame is named in messages).
+    place: Box<dyn Fn(usize) -> (PathBuf, PathBuf) + 'a>,
+}
+
+impl StreamRecorder<'_> {
+    fn event(&mut self, event: StreamEvent) {
+        match event {
+            StreamEvent::Answered {
+                frame,
+                meta,
+                bytes,
+                latency,
+            } => {
+                let (out, input) = (self.place)(frame);
+                self.latencies.push(latency.as_secs_f64() * 1e3);
+                let mut written = files::write_atomic(&out, &bytes);
+                if self.sidecar && written.is_ok() {
+                    let text = serde_json::to_vec_pretty(&meta).expect("JSON serialises");
+                    written = files::write_atomic(&sidecar_of(&out), &text);
+                }
+                match written {
+                    Ok(()) => eprintln!("frame {frame} {} -> {}", input.display(), out.display()),
+                    Err(e) => {
+                        self.write_error
+                            .get_or_insert_with(|| format!("cannot write {}: {e}", out.display()));
+                    }
+                }
+            }
+            StreamEvent::Failed { frame, error } => {
+                let (_, input) = (self.place)(frame);
+                eprintln!("FAILED frame {frame} {}: {error}", input.display());
+                self.failed.push(Failure {
+                    input,
+                    status: error.status(),
+                    error: error.to_string(),
+                });
+            }
+        }
+    }
+
+    /// The summary line, once the stream is over.
+    fn finish(self, report: crate::client::stream::StreamReport) -> Result<bool, Fail> {
+        if let Some(e) = self.write_error {
+            return Err(Fail::Run(e));
+        }
+        print_stream_summary(report, self.failed, self.latencies)
+    }
 }
 
 /// `client stream --input URL`: a live feed decoded here, each answer written as
@@ -1091,48 +1116,24 @@ async fn stream_feed(
         max_frames: c.frames,
         max_pixels: crate::codec::DecodeLimits::default().max_pixels,
     };
-    let mut failed = Vec::new();
-    let mut latencies = Vec::new();
-    let mut write_error = None;
+    let mut rec = StreamRecorder {
+        sidecar: c.sidecar,
+        failed: Vec::new(),
+        latencies: Vec::new(),
+        write_error: None,
+        place: Box::new(|frame| {
+            (
+                c.output.join(format!("{frame:06}.{ext}")),
+                PathBuf::from(format!(
+                    "{}#{frame}",
+                    crate::source::redact_credentials(url)
+                )),
+            )
+        }),
+    };
     let report = client
-        .stream_feed(&feed, &opts, |event| match event {
-            StreamEvent::Answered {
-                frame,
-                meta,
-                bytes,
-                latency,
-            } => {
-                let out = c.output.join(format!("{frame:06}.{ext}"));
-                latencies.push(latency.as_secs_f64() * 1e3);
-                let mut written = files::write_atomic(&out, &bytes);
-                if c.sidecar && written.is_ok() {
-                    let text = serde_json::to_vec_pretty(&meta).expect("JSON serialises");
-                    written = files::write_atomic(&sidecar_of(&out), &text);
-                }
-                match written {
-                    Ok(()) => eprintln!("frame {frame} -> {}", out.display()),
-                    Err(e) => {
-                        write_error
-                            .get_or_insert_with(|| format!("cannot write {}: {e}", out.display()));
-                    }
-                }
-            }
-            StreamEvent::Failed { frame, error } => {
-                eprintln!("FAILED frame {frame}: {error}");
-                failed.push(Failure {
-                    input: PathBuf::from(format!("{url}#{frame}")),
-                    status: error.status(),
-                    error: error.to_string(),
-                });
-            }
-        })
+        .stream_feed(&feed, &opts, |event| rec.event(event))
         .await
-        .map_err(|e| match e {
-            ClientError::Config(m) => Fail::Run(m),
-            other => Fail::Run(other.to_string()),
-        })?;
-    if let Some(e) = write_error {
-        return Err(Fail::Run(e));
-    }
-    print_stream_summary(report, failed, latencies)
+        .map_err(|e| Fail::Run(e.to_string()))?;
+    rec.finish(report)
 }

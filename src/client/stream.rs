@@ -128,6 +128,65 @@ fn frame_error(p: Problem) -> ClientError {
     }
 }
 
+/// One reply of `/stream`, put together from its messages.
+enum Reply {
+    Answer {
+        frame: usize,
+        meta: serde_json::Value,
+        bytes: Bytes,
+    },
+    Failed {
+        frame: usize,
+        problem: Problem,
+    },
+}
+
+/// Reads `/stream`'s replies message by message: a JSON text message, then (for an answer)
+/// the binary output; frame numbers must rise and stay below `limit` (when known).
+#[derive(Default)]
+struct ReplyReader {
+    meta: Option<(usize, serde_json::Value)>,
+    last: Option<usize>,
+}
+
+impl ReplyReader {
+    /// The reply `msg` completes, if it completes one; `Err` is a protocol error (the detail).
+    fn read(&mut self, msg: Message, limit: Option<usize>) -> Result<Option<Reply>, String> {
+        match msg {
+            Message::Text(text) => {
+                let v: serde_json::Value = serde_json::from_str(text.as_str())
+                    .map_err(|e| format!("a text message is not JSON: {e}"))?;
+                let frame = v["frame"]
+                    .as_u64()
+                    .ok_or_else(|| format!("a message has no frame number: {v}"))?
+                    as usize;
+                if limit.is_some_and(|n| frame >= n) || self.last.is_some_and(|l| frame <= l) {
+                    return Err(format!("reply for frame {frame} out of order"));
+                }
+                if v.get("status").is_some() && v.get("detail").is_some() {
+                    self.last = Some(frame);
+                    return Ok(Some(Reply::Failed {
+                        frame,
+                        problem: problem_of(&v),
+                    }));
+                }
+                self.meta = Some((frame, v));
+                Ok(None)
+            }
+            Message::Binary(bytes) => {
+                let (frame, meta) = self
+                    .meta
+                    .take()
+                    .ok_or("an output came without its JSON message")?;
+                self.last = Some(frame);
+                Ok(Some(Reply::Answer { frame, meta, bytes }))
+            }
+            Message::Close(_) => Err("the server closed the stream".into()),
+            _ => Ok(None),
+        }
+    }
+}
+
 impl Client {
     /// Send `n` frames (`load(i)` reads frame `i`) at `opts.fps`, over `/stream` when the
     /// server has it, else over sequential POSTs; `on_event` gets every answer and failure.
@@ -275,49 +334,29 @@ impl Client {
             seconds: 0.0,
         };
         let recv = async {
-            let mut meta: Option<(usize, serde_json::Value)> = None;
-            let mut last = None::<usize>;
-            while n > 0 && last != Some(n - 1) {
+            let mut replies = ReplyReader::default();
+            while n > 0 && replies.last != Some(n - 1) {
                 let msg = match tokio::time::timeout(opts.reply_timeout, source.next()).await {
                     Err(_) => return Err(lost(format!("no message for {:?}", opts.reply_timeout))),
                     Ok(None) => return Err(lost("the server ended the stream".into())),
                     Ok(Some(Err(e))) => return Err(lost(e.to_string())),
                     Ok(Some(Ok(m))) => m,
                 };
-                match msg {
-                    Message::Text(text) => {
-                        let v: serde_json::Value = serde_json::from_str(text.as_str())
-                            .map_err(|e| lost(format!("a text message is not JSON: {e}")))?;
-                        let frame = v["frame"]
-                            .as_u64()
-                            .ok_or_else(|| lost(format!("a message has no frame number: {v}")))?
-                            as usize;
-                        if frame >= n || last.is_some_and(|l| frame <= l) {
-                            return Err(lost(format!("reply for frame {frame} out of order")));
-                        }
-                        if v.get("status").is_some() && v.get("detail").is_some() {
-                            report.failed += 1;
-                            last = Some(frame);
-                            on_event(StreamEvent::Failed {
-                                frame,
-                                error: frame_error(problem_of(&v)),
-                            });
-                        } else {
-                            meta = Some((frame, v));
-                        }
+                match replies.read(msg, Some(n)).map_err(lost)? {
+                    Some(Reply::Failed { frame, problem }) => {
+                        report.failed += 1;
+                        on_event(StreamEvent::Failed {
+                            frame,
+                            error: frame_error(problem),
+                        });
                     }
-                    Message::Binary(bytes) => {
-                        let (frame, v) = meta.take().ok_or_else(|| {
-                            lost("an output came without its JSON message".into())
-                        })?;
+                    Some(Reply::Answer { frame, meta, bytes }) => {
                         let sent = sent_at.lock().expect("not poisoned")[frame];
                         let sent = sent.unwrap_or_else(Instant::now);
                         report.answered += 1;
-                        last = Some(frame);
-                        on_event(answered(frame, v, bytes, sent));
+                        on_event(answered(frame, meta, bytes, sent));
                     }
-                    Message::Close(_) => return Err(lost("the server closed the stream".into())),
-                    _ => {}
+                    None => {}
                 }
             }
             Ok::<_, ClientError>(())
@@ -581,9 +620,9 @@ impl Client {
         };
         let recv = async {
             let mut total = total_rx.clone();
-            let mut meta: Option<(usize, serde_json::Value)> = None;
-            let mut last = None::<usize>;
+            let mut replies = ReplyReader::default();
             loop {
+                let last = replies.last;
                 let done = |t: &Option<u64>| {
                     t.is_some_and(|t| t == 0 || last.is_some_and(|l| l as u64 + 1 >= t))
                 };
@@ -607,33 +646,16 @@ impl Client {
                     Ok(Some(Err(e))) => return Err(lost(e.to_string())),
                     Ok(Some(Ok(m))) => m,
                 };
-                match msg {
-                    Message::Text(text) => {
-                        let v: serde_json::Value = serde_json::from_str(text.as_str())
-                            .map_err(|e| lost(format!("a text message is not JSON: {e}")))?;
-                        let frame = v["frame"]
-                            .as_u64()
-                            .ok_or_else(|| lost(format!("a message has no frame number: {v}")))?
-                            as usize;
-                        if last.is_some_and(|l| frame <= l) {
-                            return Err(lost(format!("reply for frame {frame} out of order")));
-                        }
-                        if v.get("status").is_some() && v.get("detail").is_some() {
-                            report.failed += 1;
-                            last = Some(frame);
-                            let _ = answered_tx.send(Some(frame as u64));
-                            on_event(StreamEvent::Failed {
-                                frame,
-                                error: frame_error(problem_of(&v)),
-                            });
-                        } else {
-                            meta = Some((frame, v));
-                        }
+                match replies.read(msg, None).map_err(lost)? {
+                    Some(Reply::Failed { frame, problem }) => {
+                        report.failed += 1;
+                        let _ = answered_tx.send(Some(frame as u64));
+                        on_event(StreamEvent::Failed {
+                            frame,
+                            error: frame_error(problem),
+                        });
                     }
-                    Message::Binary(bytes) => {
-                        let (frame, v) = meta.take().ok_or_else(|| {
-                            lost("an output came without its JSON message".into())
-                        })?;
+                    Some(Reply::Answer { frame, meta, bytes }) => {
                         let sent = sent_at
                             .lock()
                             .expect("not poisoned")
@@ -641,12 +663,10 @@ impl Client {
                             .copied()
                             .unwrap_or_else(Instant::now);
                         report.answered += 1;
-                        last = Some(frame);
                         let _ = answered_tx.send(Some(frame as u64));
-                        on_event(answered(frame, v, bytes, sent));
+                        on_event(answered(frame, meta, bytes, sent));
                     }
-                    Message::Close(_) => return Err(lost("the server closed the stream".into())),
-                    _ => {}
+                    None => {}
                 }
             }
             Ok::<_, ClientError>(())

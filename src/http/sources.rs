@@ -12,17 +12,16 @@
 //! close frame (1001).
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use axum::Json;
-use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
-use bytes::Bytes;
 use serde::{Deserialize, Serialize};
 
 use super::problem::ApiError;
 use super::state::AppState;
+use super::stream::{Liveness, close_going_away};
 use crate::ErrorKind;
 use crate::codec::ImageFormat;
 use crate::error::Error;
@@ -198,42 +197,23 @@ async fn view(
     let mut latest = source.subscribe();
     // The frame already there goes out at once.
     latest.mark_changed();
-    let idle = state.conn_limits().idle_timeout;
-    let mut ping = tokio::time::interval(idle / 3);
-    ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    ping.tick().await;
-    let mut last_heard = Instant::now();
+    let mut live = Liveness::start(state.conn_limits().idle_timeout).await;
     let mut last_sent: Option<(u64, u64)> = None;
     loop {
         tokio::select! {
             () = &mut draining => {
-                let _ = socket
-                    .send(Message::Close(Some(CloseFrame {
-                        code: close_code::AWAY,
-                        reason: Utf8Bytes::from_static("the server is shutting down"),
-                    })))
-                    .await;
+                close_going_away(&mut socket).await;
                 break;
             }
-            _ = ping.tick() => {
-                if last_heard.elapsed() >= idle {
-                    metrics::counter!(super::conn::TIMEOUTS, "kind" => "stream").increment(1);
-                    let _ = socket
-                        .send(Message::Close(Some(CloseFrame {
-                            code: close_code::POLICY,
-                            reason: Utf8Bytes::from_static("no pong within the idle timeout"),
-                        })))
-                        .await;
-                    break;
-                }
-                if socket.send(Message::Ping(Bytes::from_static(b"aquadepth"))).await.is_err() {
+            () = live.due() => {
+                if !live.check(&mut socket).await {
                     break;
                 }
             }
             msg = socket.recv() => match msg {
                 Some(Ok(Message::Close(_))) | Some(Err(_)) | None => break,
                 // A viewer sends nothing but pongs; anything it says proves it is there.
-                Some(Ok(_)) => last_heard = Instant::now(),
+                Some(Ok(_)) => live.heard(),
             },
             changed = latest.changed() => {
                 if changed.is_err() {

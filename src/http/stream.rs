@@ -424,13 +424,7 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
     // this one, every one of which was replaced and will never be answered.
     let mut last_reply: Option<u64> = None;
     let mode = work.mode();
-    // Liveness: a ping every third of the idle timeout; a client heard from for none of it
-    // (no frame, no pong) has vanished, and its slot is freed.
-    let idle = state.conn_limits().idle_timeout;
-    let mut ping = tokio::time::interval(idle / 3);
-    ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    ping.tick().await;
-    let mut last_heard = std::time::Instant::now();
+    let mut live = Liveness::start(state.conn_limits().idle_timeout).await;
 
     loop {
         if in_work.is_none() {
@@ -442,12 +436,7 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
                     p,
                 )));
             } else if is_draining {
-                let _ = socket
-                    .send(Message::Close(Some(CloseFrame {
-                        code: close_code::AWAY,
-                        reason: Utf8Bytes::from_static("the server is shutting down"),
-                    })))
-                    .await;
+                close_going_away(&mut socket).await;
                 break;
             }
         }
@@ -458,24 +447,14 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
                     metrics::counter!(FRAMES_DROPPED).increment(1);
                 }
             }
-            _ = ping.tick() => {
-                if last_heard.elapsed() >= idle {
-                    metrics::counter!(super::conn::TIMEOUTS, "kind" => "stream").increment(1);
-                    let _ = socket
-                        .send(Message::Close(Some(CloseFrame {
-                            code: close_code::POLICY,
-                            reason: Utf8Bytes::from_static("no pong within the idle timeout"),
-                        })))
-                        .await;
-                    break;
-                }
-                if socket.send(Message::Ping(Bytes::from_static(b"aquadepth"))).await.is_err() {
+            () = live.due() => {
+                if !live.check(&mut socket).await {
                     break;
                 }
             }
             msg = socket.recv(), if !is_draining => {
                 if matches!(msg, Some(Ok(_))) {
-                    last_heard = std::time::Instant::now();
+                    live.heard();
                 }
                 let frame = match msg {
                     Some(Ok(Message::Binary(b))) => receive(b, limit),
@@ -533,6 +512,67 @@ async fn run(mut socket: WebSocket, state: AppState, services: Services, work: W
         metrics::counter!(FRAMES_DROPPED).increment(1);
     }
     gauge.decrement(1.0);
+}
+
+/// Liveness of a server-side WebSocket (`/stream`, `/sources/{name}/watch`): a ping every
+/// third of the idle timeout, and a peer heard from for none of it (no message, no pong) is
+/// closed with 1008, so a vanished client frees its slot.
+pub(super) struct Liveness {
+    ping: tokio::time::Interval,
+    idle: Duration,
+    last_heard: Instant,
+}
+
+impl Liveness {
+    pub(super) async fn start(idle: Duration) -> Liveness {
+        let mut ping = tokio::time::interval(idle / 3);
+        ping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        ping.tick().await;
+        Liveness {
+            ping,
+            idle,
+            last_heard: Instant::now(),
+        }
+    }
+
+    /// The peer said something.
+    pub(super) fn heard(&mut self) {
+        self.last_heard = Instant::now();
+    }
+
+    /// The next check is due (cancel-safe, for `select!`).
+    pub(super) async fn due(&mut self) {
+        self.ping.tick().await;
+    }
+
+    /// Ping the peer, or close it when it has been silent for the idle timeout; `false` when
+    /// the connection is over.
+    pub(super) async fn check(&self, socket: &mut WebSocket) -> bool {
+        if self.last_heard.elapsed() >= self.idle {
+            metrics::counter!(super::conn::TIMEOUTS, "kind" => "stream").increment(1);
+            let _ = socket
+                .send(Message::Close(Some(CloseFrame {
+                    code: close_code::POLICY,
+                    reason: Utf8Bytes::from_static("no pong within the idle timeout"),
+                })))
+                .await;
+            return false;
+        }
+        socket
+            .send(Message::Ping(Bytes::from_static(b"aquadepth")))
+            .await
+            .is_ok()
+    }
+}
+
+/// Tell the peer the server is shutting down (close 1001).
+pub(super) async fn close_going_away(socket: &mut WebSocket) {
+    let _ = socket
+        .send(Message::Close(Some(CloseFrame {
+            code: close_code::AWAY,
+            reason: Utf8Bytes::from_static("the server is shutting down"),
+        })))
+        .await;
 }
 
 fn answer_message(
