@@ -971,14 +971,7 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
     if inputs.is_empty() {
         return Err(usage("the inputs name no image file"));
     }
-    std::fs::create_dir_all(&c.output)
-        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", c.output.display())))?;
-    let client = client_for(&c.server, 1, None)?;
-    let opts = StreamOptions {
-        query,
-        fps: c.fps,
-        reply_timeout: secs(c.server.timeout, "timeout")?,
-    };
+    let (client, opts) = stream_setup(&c, query)?;
     let mut rec = StreamRecorder {
         sidecar: c.sidecar,
         failed: Vec::new(),
@@ -1003,6 +996,19 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
             other => Fail::Run(other.to_string()),
         })?;
     rec.finish(report)
+}
+
+/// The output folder made, the client and the stream's options.
+fn stream_setup(c: &StreamCmd, query: StreamQuery) -> Result<(Client, StreamOptions), Fail> {
+    std::fs::create_dir_all(&c.output)
+        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", c.output.display())))?;
+    let client = client_for(&c.server, 1, None)?;
+    let opts = StreamOptions {
+        query,
+        fps: c.fps,
+        reply_timeout: secs(c.server.timeout, "timeout")?,
+    };
+    Ok((client, opts))
 }
 
 fn print_stream_summary(
@@ -1098,14 +1104,7 @@ async fn stream_feed(
     if c.looped && crate::source::ffmpeg::InputKind::of(url).is_live() {
         return Err(usage("--loop is for a video file, not a live feed"));
     }
-    std::fs::create_dir_all(&c.output)
-        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", c.output.display())))?;
-    let client = client_for(&c.server, 1, None)?;
-    let opts = StreamOptions {
-        query,
-        fps: c.fps,
-        reply_timeout: secs(c.server.timeout, "timeout")?,
-    };
+    let (client, opts) = stream_setup(c, query)?;
     let feed = crate::client::stream::FeedOptions {
         input: crate::source::FeedInput {
             url: url.to_owned(),

@@ -78,6 +78,13 @@ impl Drop for Sender {
     }
 }
 
+/// `GET /sources` (no credentials), as JSON.
+async fn sources(s: &Server) -> Value {
+    let res = s.client.get(s.url("/sources")).send().await.unwrap();
+    assert_eq!(res.status(), 200);
+    res.json().await.unwrap()
+}
+
 async fn source(s: &Server, name: &str) -> Value {
     let res = s
         .client
@@ -147,15 +154,7 @@ async fn a_udp_feed_goes_live_and_every_viewer_gets_increasing_frames() {
     let enh = format!("cam=udp://127.0.0.1:{p1},mode=enhance,method=whitebalance");
     let dep = format!("deep=udp://127.0.0.1:{p2},mode=depth,method=none");
     let s = Server::start(&["--source", &enh, "--source", &dep, "--source-stall-s", "1"]).await;
-    let list: Value = s
-        .client
-        .get(s.url("/sources"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let list = sources(&s).await;
     let names: Vec<_> = list["sources"]
         .as_array()
         .unwrap()
@@ -435,16 +434,7 @@ async fn unknown_sources_bad_formats_and_keys_are_refused() {
 
     // a server without sources lists none
     let none = Server::start(&[]).await;
-    let v: Value = none
-        .client
-        .get(none.url("/sources"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(v["sources"], serde_json::json!([]));
+    assert_eq!(sources(&none).await["sources"], serde_json::json!([]));
     none.stop().await;
     s.stop().await;
 }
