@@ -15,6 +15,11 @@
 //! - `rtsp://…` — over TCP (`-rtsp_transport tcp`: no lost packets on a lossy tether);
 //! - `/dev/videoN` — a V4L2 camera;
 //! - anything else ffmpeg opens (a file at its own rate, `-re`; looped with `loop=true`).
+//!
+//! ffmpeg never outlives the process that started it: dropping or stopping a [`Decoder`] kills
+//! it, and on Linux the kernel kills it too if aquadepth itself dies without cleaning up
+//! (SIGKILL, an OOM kill), see [`die_with_parent`]. Otherwise an orphaned ffmpeg waiting on a
+//! silent UDP port would keep that port, and the restarted service could not bind it.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -213,6 +218,7 @@ impl Decoder {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
+        die_with_parent(&mut cmd);
         let mut child = cmd.spawn().map_err(|e| match e.kind() {
             std::io::ErrorKind::NotFound => FeedError::NotInstalled {
                 path: ffmpeg.to_owned(),
@@ -293,6 +299,33 @@ impl Decoder {
         self.stop().await
     }
 }
+
+/// Ask the kernel to SIGKILL the child when its parent goes (`PR_SET_PDEATHSIG`).
+///
+/// The kernel ties this to the *thread* that forked, not the process. Decoders are spawned
+/// from tokio's runtime threads (or a CLI's main thread), which live as long as the runtime,
+/// and aquadepth never uses `block_in_place`, whose thread could retire early. A parent that
+/// died between the fork and the `prctl` is caught by comparing the parent's pid.
+#[cfg(target_os = "linux")]
+fn die_with_parent(cmd: &mut Command) {
+    let parent = std::process::id();
+    // SAFETY: between fork and exec the closure makes only async-signal-safe calls (prctl,
+    // getppid, _exit) and allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() as u32 != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_cmd: &mut Command) {}
 
 /// `[h264 @ 0x55d0c1a2b3c0] no frame!` → `[h264] no frame!`: the address means nothing to
 /// an operator and would make every report of the same error look different.

@@ -1,7 +1,7 @@
 //! Live camera sources (`serve --source`), on loopback only: ffmpeg sends an H.264 MPEG-TS
 //! test pattern to a UDP port on 127.0.0.1, the service's own ffmpeg pulls it; `/sources`
 //! states, two viewers over `/sources/{name}/watch`, a sender that stops and comes back, a
-//! bad URL and a missing ffmpeg, auth, metrics, and every ffmpeg gone after shutdown.
+//! bad URL and a missing ffmpeg, auth, metrics, and every ffmpeg gone after shutdown or a kill.
 //! Needs Debian's ffmpeg (scripts/test.sh installs it).
 
 use crate::http_support::Server;
@@ -477,6 +477,69 @@ async fn shutdown_ends_every_ffmpeg_and_closes_viewers() {
     stopping.await.unwrap();
     assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
     assert_eq!(ffmpegs_naming(&format!("127.0.0.1:{port}")), 0);
+}
+
+/// A service killed outright (SIGKILL: no shutdown runs) takes its ffmpeg with it, even one
+/// waiting on a silent UDP port that would otherwise hold the port against the next start.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_service_leaves_no_ffmpeg_behind() {
+    let port = free_udp_port();
+    let spec = format!("cam=udp://127.0.0.1:{port},mode=enhance,method=none");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_aquadepth"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--source", &spec])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if let Some(addr) = line.strip_prefix("listening on ") {
+                let _ = tx.send(addr.trim().to_owned());
+            }
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the server prints `listening on ADDR`");
+    let url = format!("http://{addr}/sources/cam");
+    let client = reqwest::Client::builder().no_proxy().build().unwrap();
+    let sender = Sender::start(port);
+    let start = Instant::now();
+    loop {
+        let state = match client.get(&url).send().await {
+            Ok(r) => r.json::<Value>().await.unwrap()["state"].clone(),
+            Err(_) => Value::Null,
+        };
+        if state == "live" {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "never live: {state}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let needle = format!("127.0.0.1:{port}");
+    assert_eq!(ffmpegs_naming(&needle), 1);
+    // The feed goes silent, so ffmpeg blocks on the socket and never meets a broken pipe.
+    drop(sender);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let start = Instant::now();
+    while ffmpegs_naming(&needle) > 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "ffmpeg outlived the killed service"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 /// `client stream --input URL`: a live UDP feed decoded on the client machine, sent over
