@@ -971,10 +971,49 @@ fn image_carries_onnx_runtime_models_and_container_defaults() {
             ".dockerignore excludes {needed}, which the build needs"
         );
     }
+    // The ort stage copies ORT_REQUIREMENTS from the context: the Dockerfile's default and
+    // every value the GPU build passes (compose, check-image) must get through the ignore file.
+    let mut requirements: Vec<String> = Vec::new();
+    for file in [
+        "docker/Dockerfile",
+        "docker/compose.yaml",
+        "scripts/check-image.sh",
+    ] {
+        for line in read(file).lines() {
+            let Some(at) = line.find("ORT_REQUIREMENTS") else {
+                continue;
+            };
+            let value = line[at + "ORT_REQUIREMENTS".len()..]
+                .trim_start_matches([':', '=', ' '])
+                .split([' ', '"', '\''])
+                .next()
+                .unwrap_or("");
+            if value.starts_with("docker/") && !requirements.iter().any(|r| r == value) {
+                requirements.push(value.to_owned());
+            }
+        }
+    }
     assert!(
-        ignore.contains("!docker/onnxruntime-requirements.txt"),
-        "the ort stage reads it"
+        requirements
+            .iter()
+            .any(|r| r == "docker/onnxruntime-gpu-requirements.txt")
+            && requirements
+                .iter()
+                .any(|r| r == "docker/onnxruntime-requirements.txt"),
+        "{requirements:?}"
     );
+    for r in &requirements {
+        assert!(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join(r)
+                .is_file(),
+            "{r} exists"
+        );
+        assert!(
+            ignore.lines().any(|l| l.trim() == format!("!{r}")),
+            ".dockerignore lets {r} through: the ort stage copies it"
+        );
+    }
 }
 
 #[test]
