@@ -509,7 +509,9 @@ impl Client {
             )));
         }
         let started = Instant::now();
-        let mut decoder = Decoder::spawn(&feed.ffmpeg, &feed.input, feed.max_pixels)
+        let mut decoder = crate::source::ffmpeg::sniff(&feed.ffmpeg, &feed.input)
+            .await
+            .and_then(|sniffed| Decoder::spawn(&feed.ffmpeg, &feed.input, feed.max_pixels, sniffed))
             .map_err(|e| ClientError::Config(e.to_string()))?;
         let (ws, url) = self.open_stream(opts).await?;
         let (mut sink, mut source) = ws.split();

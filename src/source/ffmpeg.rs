@@ -9,9 +9,12 @@
 //! service; what is done with a frame (the latest one wins) is the caller's business.
 //!
 //! How a URL is opened (the arguments are in [`ffmpeg_args`]):
-//! - `udp://HOST:PORT` — MPEG-TS over UDP (ffmpeg detects the container);
-//! - `rtp://HOST:PORT` — RTP/H.264 (payload type 96, what BlueOS and GStreamer's `rtph264pay`
-//!   send): ffmpeg needs an SDP description for that, written here to a temporary file;
+//! - `udp://HOST:PORT` — MPEG-TS or RTP over UDP: [`sniff`] reads the port's first datagram
+//!   and the feed is opened as what it carries (ffmpeg alone waits forever on RTP sent to a
+//!   `udp://` input, and BlueOS users call their RTP/H.264 stream "UDP");
+//! - `rtp://HOST:PORT` — RTP/H.264 (BlueOS, GStreamer's `rtph264pay`): ffmpeg needs an SDP
+//!   description for that, written here to a temporary file with the payload type of the
+//!   first datagram (96, the usual dynamic type, when none was seen);
 //! - `rtsp://…` — over TCP (`-rtsp_transport tcp`: no lost packets on a lossy tether);
 //! - `/dev/videoN` — a V4L2 camera;
 //! - anything else ffmpeg opens (a file at its own rate, `-re`; looped with `loop=true`).
@@ -22,6 +25,7 @@
 //! silent UDP port would keep that port, and the restarted service could not bind it.
 
 use std::collections::VecDeque;
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::{Arc, Mutex};
@@ -33,8 +37,103 @@ use tokio::process::{Child, ChildStdout, Command};
 /// How many of ffmpeg's last stderr lines are kept for the error a source reports.
 const KEPT_ERROR_LINES: usize = 4;
 
-/// RTP payload type assumed for `rtp://` inputs (the dynamic type BlueOS and GStreamer use).
+/// RTP payload type assumed for `rtp://` inputs when no datagram was sniffed (the dynamic type
+/// BlueOS and GStreamer use).
 pub const RTP_PAYLOAD_TYPE: u8 = 96;
+
+/// What the first datagram on a UDP input's port carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sniffed {
+    /// MPEG-TS packets (188 bytes each, sync byte 0x47).
+    MpegTs,
+    /// RTP version 2 with this payload type: dynamic types (96–127) are opened as H.264,
+    /// static ones as ffmpeg knows them (33 is MPEG-TS over RTP).
+    Rtp { payload_type: u8 },
+    /// Neither: ffmpeg gets the URL as it is.
+    Unknown,
+}
+
+/// What one UDP datagram is. MPEG-TS is checked first: its sync byte 0x47 has the top bits
+/// `01`, never RTP version 2's `10`.
+pub fn sniff_datagram(d: &[u8]) -> Sniffed {
+    if !d.is_empty() && d.len().is_multiple_of(188) && d.iter().step_by(188).all(|&b| b == 0x47) {
+        return Sniffed::MpegTs;
+    }
+    // RTP: version 2, and a fixed header of 12 bytes plus 4 per contributing source.
+    if d.len() >= 12 && d[0] >> 6 == 2 && d.len() >= 12 + 4 * usize::from(d[0] & 0x0f) {
+        let payload_type = d[1] & 0x7f;
+        // 72–76 would be RTCP packet types (SR, RR, …), not media.
+        if !(72..=76).contains(&payload_type) {
+            return Sniffed::Rtp { payload_type };
+        }
+    }
+    Sniffed::Unknown
+}
+
+/// The local address ffmpeg binds for a `udp://` or `rtp://` input: every interface at the
+/// URL's port (ffmpeg receives unicast that way, whatever host the URL names). `None` for other
+/// inputs, a URL without a port, and multicast groups (joined by ffmpeg, not sniffed).
+fn udp_listen_addr(url: &str) -> Option<SocketAddr> {
+    if !matches!(InputKind::of(url), InputKind::Udp | InputKind::Rtp) {
+        return None;
+    }
+    let (host, port) = udp_host_port(url).ok()?;
+    let v6 = host.contains(':');
+    let ip: Option<IpAddr> = host.parse().ok();
+    if ip.is_some_and(|ip| ip.is_multicast()) {
+        return None;
+    }
+    let any = if v6 {
+        IpAddr::V6(Ipv6Addr::UNSPECIFIED)
+    } else {
+        IpAddr::V4(Ipv4Addr::UNSPECIFIED)
+    };
+    Some(SocketAddr::new(any, port))
+}
+
+/// Wait for the first datagram on a UDP input's port and say what it carries, so that the
+/// feed is opened as what it is. `Ok(None)` when the input is not a unicast UDP port or the
+/// port cannot be bound here (ffmpeg then opens the URL as it is). The socket is closed before
+/// this returns, for ffmpeg to bind; the datagrams of that moment are lost, as a live feed
+/// allows. Waits as long as no datagram comes (a feed that has not started): callers race it
+/// with their shutdown. A missing `ffmpeg` fails at once, before any waiting, so that it is
+/// reported whether or not the feed has started.
+pub async fn sniff(ffmpeg: &Path, input: &FeedInput) -> Result<Option<Sniffed>, FeedError> {
+    require(ffmpeg)?;
+    let Some(addr) = udp_listen_addr(&input.url) else {
+        return Ok(None);
+    };
+    let Ok(socket) = tokio::net::UdpSocket::bind(addr).await else {
+        return Ok(None);
+    };
+    let mut buf = vec![0u8; 65_536];
+    Ok(socket
+        .recv(&mut buf)
+        .await
+        .ok()
+        .map(|n| sniff_datagram(&buf[..n])))
+}
+
+/// [`FeedError::NotInstalled`] unless `ffmpeg` names an existing file.
+pub fn require(ffmpeg: &Path) -> Result<(), FeedError> {
+    if installed(ffmpeg) {
+        Ok(())
+    } else {
+        Err(FeedError::NotInstalled {
+            path: ffmpeg.to_owned(),
+        })
+    }
+}
+
+/// Whether `ffmpeg` names an existing file: a path as it is, a bare name on `PATH`, as
+/// spawning it would look it up.
+fn installed(ffmpeg: &Path) -> bool {
+    if ffmpeg.components().count() > 1 {
+        return ffmpeg.is_file();
+    }
+    std::env::var_os("PATH")
+        .is_some_and(|p| std::env::split_paths(&p).any(|dir| dir.join(ffmpeg).is_file()))
+}
 
 /// What ffmpeg is asked to read.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -101,13 +200,14 @@ pub enum FeedError {
     Io(#[from] std::io::Error),
 }
 
-/// An `rtp://HOST:PORT` input as the SDP text ffmpeg needs to receive it.
-fn rtp_sdp(url: &str) -> Result<String, FeedError> {
+/// The host (brackets removed; `0.0.0.0` for none or `@`) and port of a `udp://` or `rtp://`
+/// URL.
+fn udp_host_port(url: &str) -> Result<(String, u16), FeedError> {
     let rest = url.split_once("://").map_or(url, |(_, r)| r);
     let hostport = rest.split(['/', '?']).next().unwrap_or("");
     let (host, port) = hostport.rsplit_once(':').ok_or_else(|| {
         FeedError::Input(format!(
-            "'{url}': an rtp:// input needs a port (rtp://0.0.0.0:5600)"
+            "'{url}': an RTP input needs a port (rtp://0.0.0.0:5600)"
         ))
     })?;
     let port: u16 = port
@@ -116,29 +216,41 @@ fn rtp_sdp(url: &str) -> Result<String, FeedError> {
     let host = if host.is_empty() || host == "@" {
         "0.0.0.0"
     } else {
-        host
+        host.trim_start_matches('[').trim_end_matches(']')
     };
+    Ok((host.to_owned(), port))
+}
+
+/// A UDP input carrying RTP with `payload_type` as the SDP text ffmpeg needs to receive it: a
+/// dynamic type is H.264, a static one needs no mapping.
+fn rtp_sdp(url: &str, payload_type: u8) -> Result<String, FeedError> {
+    let (host, port) = udp_host_port(url)?;
     let family = if host.contains(':') { "IP6" } else { "IP4" };
-    let host = host.trim_start_matches('[').trim_end_matches(']');
+    let pt = payload_type;
+    let rtpmap = if pt >= 96 {
+        format!("a=rtpmap:{pt} H264/90000\r\n")
+    } else {
+        String::new()
+    };
     Ok(format!(
         "v=0\r\no=- 0 0 IN {family} {host}\r\ns=aquadepth\r\nc=IN {family} {host}\r\nt=0 0\r\n\
-         m=video {port} RTP/AVP {pt}\r\na=rtpmap:{pt} H264/90000\r\n",
-        pt = RTP_PAYLOAD_TYPE
+         m=video {port} RTP/AVP {pt}\r\n{rtpmap}"
     ))
 }
 
-/// ffmpeg's arguments for `input`; `sdp` is the description file of an `rtp://` input.
+/// ffmpeg's arguments for `input`; `sdp` is the description file of an input received as
+/// RTP (an `rtp://` URL, or a `udp://` one whose datagrams are RTP).
 pub fn ffmpeg_args(input: &FeedInput, sdp: Option<&Path>) -> Vec<String> {
     let mut a: Vec<String> = ["-hide_banner", "-nostdin", "-loglevel", "error"]
         .map(String::from)
         .to_vec();
     let kind = InputKind::of(&input.url);
-    let source = match (kind, sdp) {
-        (InputKind::Rtp, Some(sdp)) => {
+    let source = match sdp {
+        Some(sdp) => {
             a.extend(["-protocol_whitelist", "file,udp,rtp"].map(String::from));
             sdp.display().to_string()
         }
-        _ => input.url.clone(),
+        None => input.url.clone(),
     };
     if matches!(
         kind,
@@ -191,12 +303,25 @@ pub struct Decoder {
 }
 
 impl Decoder {
-    /// Start `ffmpeg` (a path or a name on PATH) on `input`. Frames larger than `max_pixels`
-    /// are refused as the decoder limits of uploads are.
-    pub fn spawn(ffmpeg: &Path, input: &FeedInput, max_pixels: u64) -> Result<Decoder, FeedError> {
-        let sdp = match InputKind::of(&input.url) {
-            InputKind::Rtp => {
-                let text = rtp_sdp(&input.url)?;
+    /// Start `ffmpeg` (a path or a name on PATH) on `input`, opened as `sniffed` says its
+    /// datagrams are (see [`sniff`]; `None` for inputs that are not UDP, or not sniffed).
+    /// Frames larger than `max_pixels` are refused as the decoder limits of uploads are.
+    pub fn spawn(
+        ffmpeg: &Path,
+        input: &FeedInput,
+        max_pixels: u64,
+        sniffed: Option<Sniffed>,
+    ) -> Result<Decoder, FeedError> {
+        let rtp = match (InputKind::of(&input.url), sniffed) {
+            (InputKind::Udp | InputKind::Rtp, Some(Sniffed::Rtp { payload_type })) => {
+                Some(payload_type)
+            }
+            (InputKind::Rtp, _) => Some(RTP_PAYLOAD_TYPE),
+            _ => None,
+        };
+        let sdp = match rtp {
+            Some(payload_type) => {
+                let text = rtp_sdp(&input.url, payload_type)?;
                 let mut f = tempfile::Builder::new()
                     .prefix("aquadepth-rtp-")
                     .suffix(".sdp")
@@ -204,7 +329,7 @@ impl Decoder {
                 std::io::Write::write_all(&mut f, text.as_bytes())?;
                 Some(f.into_temp_path())
             }
-            _ => None,
+            None => None,
         };
         if input.looped && InputKind::of(&input.url).is_live() {
             return Err(FeedError::Input(format!(
@@ -518,13 +643,88 @@ mod tests {
 
     #[test]
     fn rtp_sdp_names_the_port_and_payload() {
-        let sdp = rtp_sdp("rtp://0.0.0.0:5600").unwrap();
+        let sdp = rtp_sdp("rtp://0.0.0.0:5600", 96).unwrap();
         assert!(sdp.contains("m=video 5600 RTP/AVP 96\r\n"), "{sdp}");
         assert!(sdp.contains("a=rtpmap:96 H264/90000"), "{sdp}");
         assert!(sdp.contains("c=IN IP4 0.0.0.0"), "{sdp}");
-        assert!(rtp_sdp("rtp://@:5600").unwrap().contains("IP4 0.0.0.0"));
-        assert!(rtp_sdp("rtp://host").is_err());
-        assert!(rtp_sdp("rtp://host:port").is_err());
+        assert!(rtp_sdp("rtp://@:5600", 96).unwrap().contains("IP4 0.0.0.0"));
+        let sdp = rtp_sdp("udp://[::1]:5600?pkt_size=1316", 102).unwrap();
+        assert!(sdp.contains("c=IN IP6 ::1\r\n"), "{sdp}");
+        assert!(
+            sdp.contains("m=video 5600 RTP/AVP 102\r\na=rtpmap:102 H264/90000"),
+            "{sdp}"
+        );
+        // A static payload type (33: MPEG-TS over RTP) is ffmpeg's to know: no mapping line.
+        let sdp = rtp_sdp("udp://0.0.0.0:5600", 33).unwrap();
+        assert!(sdp.ends_with("m=video 5600 RTP/AVP 33\r\n"), "{sdp}");
+        assert!(rtp_sdp("rtp://host", 96).is_err());
+        assert!(rtp_sdp("rtp://host:port", 96).is_err());
+    }
+
+    #[test]
+    fn datagrams_are_told_apart() {
+        let mut ts = vec![0u8; 188 * 7];
+        for p in ts.chunks_mut(188) {
+            p[0] = 0x47;
+        }
+        assert_eq!(sniff_datagram(&ts), Sniffed::MpegTs);
+        ts[188] = 0;
+        assert_eq!(sniff_datagram(&ts), Sniffed::Unknown, "a lost sync byte");
+        // RTP v2, marker set, payload type 96 / 97, then the H.264 payload.
+        let mut rtp = vec![0x80, 0x80 | 96, 0, 1, 0, 0, 0, 0, 0, 0, 0, 1, 0x65];
+        assert_eq!(sniff_datagram(&rtp), Sniffed::Rtp { payload_type: 96 });
+        rtp[1] = 97;
+        assert_eq!(sniff_datagram(&rtp), Sniffed::Rtp { payload_type: 97 });
+        rtp[1] = 200; // RTCP sender report
+        assert_eq!(sniff_datagram(&rtp), Sniffed::Unknown);
+        rtp[1] = 96;
+        rtp[0] = 0x8f; // 15 contributing sources announced, none there
+        assert_eq!(sniff_datagram(&rtp), Sniffed::Unknown);
+        assert_eq!(sniff_datagram(b"hello"), Sniffed::Unknown);
+        assert_eq!(sniff_datagram(&[]), Sniffed::Unknown);
+    }
+
+    #[test]
+    fn only_unicast_udp_ports_are_sniffed() {
+        let any4: SocketAddr = "0.0.0.0:5600".parse().unwrap();
+        assert_eq!(udp_listen_addr("udp://127.0.0.1:5600"), Some(any4));
+        assert_eq!(udp_listen_addr("rtp://0.0.0.0:5600"), Some(any4));
+        assert_eq!(udp_listen_addr("udp://@:5600?fifo_size=100"), Some(any4));
+        assert_eq!(
+            udp_listen_addr("udp://[::1]:5600"),
+            Some("[::]:5600".parse().unwrap())
+        );
+        assert_eq!(udp_listen_addr("udp://239.1.1.1:5600"), None, "multicast");
+        assert_eq!(udp_listen_addr("udp://host"), None, "no port");
+        assert_eq!(udp_listen_addr("rtsp://cam:554/s"), None);
+        assert_eq!(udp_listen_addr("/dev/video0"), None);
+    }
+
+    #[tokio::test]
+    async fn sniff_reads_the_first_datagram_then_frees_the_port() {
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let input = FeedInput {
+            url: format!("udp://127.0.0.1:{port}"),
+            looped: false,
+            width: None,
+        };
+        let sniffing = tokio::spawn(async move { sniff(Path::new("ffmpeg"), &input).await });
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let rtp = [0x80u8, 96, 0, 1, 0, 0, 0, 0, 0, 0, 0, 1, 0x67];
+        // Until the sniffer has bound, datagrams are lost: send until it answers.
+        let got = loop {
+            tx.send_to(&rtp, ("127.0.0.1", port)).unwrap();
+            tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+            if sniffing.is_finished() {
+                break sniffing.await.unwrap();
+            }
+        };
+        assert_eq!(got.unwrap(), Some(Sniffed::Rtp { payload_type: 96 }));
+        std::net::UdpSocket::bind(("0.0.0.0", port)).expect("the port is free again");
     }
 
     #[tokio::test]
@@ -534,16 +734,22 @@ mod tests {
             looped: false,
             width: None,
         };
-        let e = Decoder::spawn(Path::new("/nonexistent/ffmpeg"), &input, 100)
+        let e = Decoder::spawn(Path::new("/nonexistent/ffmpeg"), &input, 100, None)
             .err()
             .expect("no such program");
         assert!(matches!(e, FeedError::NotInstalled { .. }));
         assert!(e.to_string().contains("not installed"), "{e}");
+        // Before waiting for the feed's first datagram, too.
+        let e = sniff(Path::new("/nonexistent/ffmpeg"), &input)
+            .await
+            .expect_err("no such program");
+        assert!(matches!(e, FeedError::NotInstalled { .. }));
+        assert!(installed(Path::new("sh")) && !installed(Path::new("no-such-program-here")));
         let looped_live = FeedInput {
             looped: true,
             ..input
         };
-        let e = Decoder::spawn(Path::new("ffmpeg"), &looped_live, 100)
+        let e = Decoder::spawn(Path::new("ffmpeg"), &looped_live, 100, None)
             .err()
             .expect("loop on a live feed");
         assert!(e.to_string().contains("loop=true is for files"), "{e}");

@@ -10,7 +10,8 @@
 //!   limits), and publishes the result; viewers read the latest result from a watch channel,
 //!   so a slow viewer skips frames and never holds anyone else back.
 //!
-//! States (`/sources`): `connecting` (ffmpeg started, no frame yet) → `live` (frames arrive)
+//! States (`/sources`): `connecting` (waiting for a UDP feed's first datagram, or ffmpeg
+//! started and no frame yet) → `live` (frames arrive)
 //! → `stalled` (none for the stall time) → `restarting` (ffmpeg exited or was stopped after
 //! twice the stall time; waiting out the backoff, with the reason in `last_error`) → … ;
 //! `stopped` once the server drains (every ffmpeg is killed and reaped first).
@@ -26,7 +27,7 @@ use image::RgbImage;
 use tokio::sync::{Notify, watch};
 use tokio_util::sync::CancellationToken;
 
-use super::ffmpeg::Decoder;
+use super::ffmpeg::{self, Decoder, Sniffed};
 use super::{SourceMode, SourceSpec};
 use crate::ErrorKind;
 use crate::codec::ImageFormat;
@@ -445,8 +446,33 @@ async fn supervise(src: Arc<Source>, settings: HubSettings, stop: CancellationTo
             metrics::counter!(SOURCE_RESTARTS, "source" => src.spec.name.clone()).increment(1);
         }
         first = false;
+        // A UDP port is opened as what its first datagram carries (MPEG-TS or RTP); while no
+        // datagram comes the source is connecting, as ffmpeg waiting on the port would be.
+        let sniffed = match ffmpeg::require(&settings.ffmpeg) {
+            Err(e) => Err(e),
+            Ok(()) => {
+                if src.state() == SourceState::Restarting {
+                    src.set_state(SourceState::Connecting, None);
+                }
+                tokio::select! {
+                    s = ffmpeg::sniff(&settings.ffmpeg, &src.spec.input) => s,
+                    () = stop.cancelled() => break,
+                }
+            }
+        };
+        if let Ok(Some(s @ (Sniffed::Rtp { .. } | Sniffed::Unknown))) = sniffed {
+            tracing::info!(source = %src.spec.name, carries = ?s, "first datagram on the feed's port");
+        }
         let started = Instant::now();
-        let reason = match Decoder::spawn(&settings.ffmpeg, &src.spec.input, settings.max_pixels) {
+        let spawned = sniffed.and_then(|sniffed| {
+            Decoder::spawn(
+                &settings.ffmpeg,
+                &src.spec.input,
+                settings.max_pixels,
+                sniffed,
+            )
+        });
+        let reason = match spawned {
             Err(e) => e.to_string(),
             Ok(decoder) => {
                 if src.state() != SourceState::Connecting {

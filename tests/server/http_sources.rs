@@ -35,10 +35,20 @@ impl Sender {
 
     /// RTP/H.264 as BlueOS sends it (payload type 96, no SDP handed over).
     pub fn start_rtp(port: u16) -> Sender {
-        Sender::spawn("rtp", &format!("rtp://127.0.0.1:{port}"))
+        Sender::start_rtp_with(port, 96)
+    }
+
+    /// RTP/H.264 with another dynamic payload type.
+    pub fn start_rtp_with(port: u16, payload_type: u8) -> Sender {
+        let url = format!("rtp://127.0.0.1:{port}");
+        Sender::spawn_with(&["-payload_type", &payload_type.to_string()], "rtp", &url)
     }
 
     fn spawn(format: &str, url: &str) -> Sender {
+        Sender::spawn_with(&[], format, url)
+    }
+
+    fn spawn_with(muxer_options: &[&str], format: &str, url: &str) -> Sender {
         let child = Command::new("ffmpeg")
             .args([
                 "-hide_banner",
@@ -60,9 +70,9 @@ impl Sender {
                 "zerolatency",
                 "-g",
                 "10",
-                "-f",
             ])
-            .args([format, url])
+            .args(muxer_options)
+            .args(["-f", format, url])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .spawn()
@@ -271,6 +281,28 @@ async fn an_rtp_h264_feed_goes_live_without_an_sdp_file() {
     let (m, _) = next_frame(&mut w).await;
     assert_eq!(m["source"], "rov");
     drop(w);
+    s.stop().await;
+}
+
+/// What a port carries is read from its first datagram: RTP sent to a `udp://` source (what a
+/// BlueOS user who calls the stream "UDP" configures) and an RTP payload type other than 96
+/// both go live; ffmpeg alone waits forever on either.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rtp_on_a_udp_source_and_any_payload_type_go_live() {
+    let (p1, p2) = (free_udp_port(), free_udp_port());
+    let s = Server::start(&[
+        "--source",
+        &format!("u=udp://0.0.0.0:{p1},mode=enhance,method=none"),
+        "--source",
+        &format!("r=rtp://127.0.0.1:{p2},mode=enhance,method=none"),
+    ])
+    .await;
+    let _a = Sender::start_rtp(p1);
+    let _b = Sender::start_rtp_with(p2, 102);
+    for name in ["u", "r"] {
+        let live = wait_for(&s, name, Duration::from_secs(10), |v| v["state"] == "live").await;
+        assert_eq!(live["width"].as_u64(), Some(160), "{live}");
+    }
     s.stop().await;
 }
 
