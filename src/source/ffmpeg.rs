@@ -275,6 +275,12 @@ pub fn ffmpeg_args(input: &FeedInput, sdp: Option<&Path>) -> Vec<String> {
     }
     a.extend(["-i".into(), source]);
     a.extend(["-map", "0:v:0", "-an", "-sn", "-dn"].map(String::from));
+    // Every decoded frame once, with its own timestamp. ffmpeg's default for image2pipe is a
+    // constant output rate taken from the probe, and half a second of probe cannot see one
+    // whole frame of a camera feed joined mid-stream: it guessed thousands of frames a second
+    // and filled them with duplicates (measured: 90 000 frames out of 5 s of a 10 fps
+    // 640×480 feed). Needs ffmpeg ≥ 5.1.
+    a.extend(["-fps_mode", "passthrough"].map(String::from));
     if let Some(w) = input.width {
         a.extend(["-vf".into(), format!("scale={w}:-2")]);
     }
@@ -607,6 +613,7 @@ mod tests {
         let a = ffmpeg_args(&file, None).join(" ");
         assert!(a.contains("-re -stream_loop -1 -i dive.mp4"), "{a}");
         assert!(a.contains("-vf scale=640:-2"), "{a}");
+        assert!(a.contains("-dn -fps_mode passthrough "), "{a}");
         assert!(
             a.ends_with("-f image2pipe -c:v ppm -pix_fmt rgb24 pipe:1"),
             "{a}"

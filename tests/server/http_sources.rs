@@ -44,11 +44,27 @@ impl Sender {
         Sender::spawn_with(&["-payload_type", &payload_type.to_string()], "rtp", &url)
     }
 
+    /// 640×480 lossless H.264 MPEG-TS at 10 fps: frames larger than the probe's 32 KiB, as a
+    /// camera's are.
+    pub fn start_large(port: u16) -> Sender {
+        let url = format!("udp://127.0.0.1:{port}?pkt_size=1316");
+        Sender::spawn_from(
+            "testsrc2=size=640x480:rate=10",
+            &["-qp", "0"],
+            "mpegts",
+            &url,
+        )
+    }
+
     fn spawn(format: &str, url: &str) -> Sender {
         Sender::spawn_with(&[], format, url)
     }
 
     fn spawn_with(muxer_options: &[&str], format: &str, url: &str) -> Sender {
+        Sender::spawn_from("testsrc=size=160x120:rate=10", muxer_options, format, url)
+    }
+
+    fn spawn_from(pattern: &str, options: &[&str], format: &str, url: &str) -> Sender {
         let child = Command::new("ffmpeg")
             .args([
                 "-hide_banner",
@@ -59,7 +75,7 @@ impl Sender {
                 "-f",
                 "lavfi",
                 "-i",
-                "testsrc=size=160x120:rate=10",
+                pattern,
                 "-c:v",
                 "libx264",
                 "-pix_fmt",
@@ -71,7 +87,7 @@ impl Sender {
                 "-g",
                 "10",
             ])
-            .args(muxer_options)
+            .args(options)
             .args(["-f", format, url])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -303,6 +319,29 @@ async fn rtp_on_a_udp_source_and_any_payload_type_go_live() {
         let live = wait_for(&s, name, Duration::from_secs(10), |v| v["state"] == "live").await;
         assert_eq!(live["width"].as_u64(), Some(160), "{live}");
     }
+    s.stop().await;
+}
+
+/// A feed joined mid-stream with frames larger than the probe (every start: the sender runs
+/// first) keeps the sender's rate. ffmpeg's default constant-rate output guessed a rate from
+/// the short probe and duplicated frames by the thousand a second (`-fps_mode passthrough`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_feed_joined_mid_stream_is_decoded_at_its_own_rate() {
+    let port = free_udp_port();
+    let _sender = Sender::start_large(port);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let spec = format!("cam=udp://127.0.0.1:{port},mode=enhance,method=none");
+    let s = Server::start(&["--source", &spec]).await;
+    let live = wait_for(&s, "cam", Duration::from_secs(10), |v| v["state"] == "live").await;
+    assert_eq!(live["width"].as_u64(), Some(640), "{live}");
+    let (t0, n0) = (Instant::now(), live["frames_decoded"].as_u64().unwrap());
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let n1 = source(&s, "cam").await["frames_decoded"].as_u64().unwrap();
+    let rate = (n1 - n0) as f64 / t0.elapsed().as_secs_f64();
+    assert!(
+        (4.0..=15.0).contains(&rate),
+        "{rate} frames a second from a 10 fps feed"
+    );
     s.stop().await;
 }
 
