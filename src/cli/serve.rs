@@ -57,7 +57,7 @@ pub fn run(cfg: ServeConfig) -> anyhow::Result<()> {
         if let Some(keys) = &keys {
             tracing::info!(keys = keys.len(), "API keys required (except /healthz and /readyz)");
         }
-        let state = AppState::new(cfg, keys, metrics);
+        let state = AppState::new(cfg, keys, metrics)?;
         eprintln!("listening on {addr}");
         tracing::info!(%addr, "listening; /readyz answers 503 until the models are loaded");
 

@@ -86,27 +86,24 @@ pub struct Limits {
     pub max_connections: usize,
 }
 
-fn secs(v: f64, name: &str) -> Duration {
-    Duration::try_from_secs_f64(v)
-        .ok()
-        .filter(|d| !d.is_zero())
-        .unwrap_or_else(|| panic!("{name} must be a positive number of seconds, got {v}"))
-}
-
 impl Limits {
-    /// The limits `cfg` asks for (`max_connections` from the fd limit when unset).
-    pub fn of(cfg: &ServeConfig) -> Limits {
-        Limits {
-            header_timeout: secs(cfg.header_timeout_s, "--header-timeout-s"),
-            idle_timeout: secs(cfg.idle_timeout_s, "--idle-timeout-s"),
-            send_timeout: secs(cfg.send_timeout_s, "--send-timeout-s"),
-            body_timeout: secs(cfg.body_timeout_s, "--body-timeout-s"),
+    /// The limits `cfg` asks for (`max_connections` from the fd limit when unset), or why
+    /// they cannot be used ([`Limits::check`]'s message).
+    pub fn of(cfg: &ServeConfig) -> Result<Limits, String> {
+        Limits::check(cfg)?;
+        // check() bounds every value to (0, 1e9) seconds, which Duration holds.
+        let secs = Duration::from_secs_f64;
+        Ok(Limits {
+            header_timeout: secs(cfg.header_timeout_s),
+            idle_timeout: secs(cfg.idle_timeout_s),
+            send_timeout: secs(cfg.send_timeout_s),
+            body_timeout: secs(cfg.body_timeout_s),
             body_min_rate: cfg.body_min_rate.max(1),
             max_connections: cfg
                 .max_connections
                 .unwrap_or_else(|| default_max_connections(fd_limit()))
                 .max(1),
-        }
+        })
     }
 
     /// Every value positive and finite (a usage error at start-up otherwise).

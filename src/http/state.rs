@@ -73,8 +73,16 @@ pub struct AppState {
 impl AppState {
     /// State for a server with these settings, in [`Phase::Starting`] with no services yet:
     /// the server can listen (and answer `/healthz`, and `/readyz` with 503) while models
-    /// load; [`AppState::install`] then makes it ready.
-    pub fn new(config: ServeConfig, keys: Option<ApiKeys>, metrics: PrometheusHandle) -> AppState {
+    /// load; [`AppState::install`] then makes it ready. A connection limit that cannot be
+    /// used (a zero or non-finite timeout, no connections) is a [`ErrorKind::BadParameter`]
+    /// error naming its flag.
+    pub fn new(
+        config: ServeConfig,
+        keys: Option<ApiKeys>,
+        metrics: PrometheusHandle,
+    ) -> Result<AppState> {
+        let conn_limits = super::conn::Limits::of(&config)
+            .map_err(|detail| Error::new(ErrorKind::BadParameter, detail))?;
         let sources = Arc::new(crate::source::SourceHub::new(
             &config.sources,
             crate::source::HubSettings {
@@ -83,11 +91,11 @@ impl AppState {
                 max_pixels: config.max_pixels,
             },
         ));
-        AppState {
+        Ok(AppState {
             inner: Arc::new(Inner {
                 services: OnceLock::new(),
                 budget: ByteBudget::new(config.max_queued_bytes),
-                conn_limits: super::conn::Limits::of(&config),
+                conn_limits,
                 config,
                 keys,
                 phase: AtomicU8::new(Phase::Starting.as_u8()),
@@ -97,7 +105,7 @@ impl AppState {
                 streams: tokio::sync::watch::Sender::new(0),
                 sources,
             }),
-        }
+        })
     }
 
     /// State with its services built from the configuration now (blocking while models load)
@@ -108,7 +116,7 @@ impl AppState {
         metrics: PrometheusHandle,
     ) -> Result<AppState> {
         let services = Services::from_config(&config)?;
-        let state = AppState::new(config, keys, metrics);
+        let state = AppState::new(config, keys, metrics)?;
         state.install(services);
         Ok(state)
     }

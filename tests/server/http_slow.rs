@@ -4,6 +4,7 @@
 //! 408 and closed; an idle keep-alive connection is closed; the connection cap refuses new
 //! connections quickly while open ones are served; a slow but steady upload above the minimum
 //! rate succeeds; a `/stream` client that answers no ping is dropped. `/metrics` counts each.
+//! Unusable limits given to `AppState::new` directly are an error, not a panic.
 
 use std::time::{Duration, Instant};
 
@@ -290,4 +291,30 @@ async fn a_stream_client_that_answers_no_ping_is_dropped() {
         1.0
     );
     s.stop().await;
+}
+
+/// An embedder building the state itself (not through `serve`, which checks the flags first)
+/// gets an error naming the bad limit, not a panic.
+#[test]
+fn unusable_connection_limits_are_an_error_for_embedders() {
+    use aquadepth::ErrorKind;
+    for (flags, want) in [
+        (["--header-timeout-s", "0"], "--header-timeout-s"),
+        (["--send-timeout-s", "NaN"], "--send-timeout-s"),
+        (["--max-connections", "0"], "--max-connections"),
+    ] {
+        let cfg = crate::http_support::config(&flags);
+        let metrics = aquadepth::http::metrics::install();
+        let err = aquadepth::http::AppState::new(cfg, None, metrics)
+            .err()
+            .expect("refused");
+        assert_eq!(err.kind, ErrorKind::BadParameter, "{flags:?}");
+        assert!(err.to_string().contains(want), "{flags:?}: {err}");
+    }
+    let ok = aquadepth::http::AppState::new(
+        crate::http_support::config(&["--header-timeout-s", "0.5"]),
+        None,
+        aquadepth::http::metrics::install(),
+    );
+    assert!(ok.is_ok());
 }
