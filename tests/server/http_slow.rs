@@ -3,7 +3,8 @@
 //! within the body deadline and a normal request then succeeds; a trickled head is answered
 //! 408 and closed; an idle keep-alive connection is closed; the connection cap refuses new
 //! connections quickly while open ones are served; a slow but steady upload above the minimum
-//! rate succeeds; a `/stream` client that answers no ping is dropped. `/metrics` counts each.
+//! rate succeeds; a client that reads nothing of a large answer is dropped at the send deadline;
+//! a `/stream` client that answers no ping is dropped. `/metrics` counts each.
 //! Unusable limits given to `AppState::new` directly are an error, not a panic.
 
 use std::time::{Duration, Instant};
@@ -317,4 +318,66 @@ fn unusable_connection_limits_are_an_error_for_embedders() {
         aquadepth::http::metrics::install(),
     );
     assert!(ok.is_ok());
+}
+
+/// A client that sends a request and then reads nothing of a large answer: once the socket
+/// has taken no byte for the send deadline the connection is dropped (not held for ever),
+/// `/metrics` counts it, and the next client is served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_reads_nothing_is_dropped_at_the_send_deadline() {
+    let s = Server::start(&["--send-timeout-s", "1", "--idle-timeout-s", "60"]).await;
+    // Noise does not compress: a 2048×2048 frame is a 12 MB PNG out, more than the socket
+    // buffers of both ends hold.
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let noise = image::RgbImage::from_fn(2048, 2048, |_, _| {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        image::Rgb([rng as u8, (rng >> 8) as u8, (rng >> 16) as u8])
+    });
+    let body = png(&noise);
+    let before = metric(&s, "aquadepth_connection_timeouts_total{kind=\"send\"}").await;
+
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let mut sock = socket.connect(s.addr).await.unwrap();
+    let head = format!(
+        "POST /enhance?method=none&format=png HTTP/1.1\r\nhost: x\r\ncontent-type: image/png\r\ncontent-length: {}\r\n\r\n",
+        body.len()
+    );
+    sock.write_all(head.as_bytes()).await.unwrap();
+    sock.write_all(&body).await.unwrap();
+
+    // Read nothing until the server has given up on the connection.
+    let began = Instant::now();
+    while metric(&s, "aquadepth_connection_timeouts_total{kind=\"send\"}").await <= before {
+        assert!(
+            began.elapsed() < Duration::from_secs(30),
+            "the send deadline never fired"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // What the socket still holds arrives, then the end: never the whole answer.
+    let mut got = Vec::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), sock.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => break,
+            Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+            Err(_) => panic!("the connection stayed open"),
+        }
+    }
+    assert!(
+        got.starts_with(b"HTTP/1.1 200"),
+        "{:?}",
+        &got[..got.len().min(64)]
+    );
+    assert!(
+        got.len() < body.len(),
+        "{} bytes of a {} byte answer",
+        got.len(),
+        body.len()
+    );
+    assert_eq!(enhance_ok(&s).await, 200);
+    s.stop().await;
 }
