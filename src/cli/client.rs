@@ -972,18 +972,12 @@ async fn stream(c: StreamCmd) -> Result<bool, Fail> {
         return Err(usage("the inputs name no image file"));
     }
     let (client, opts) = stream_setup(&c, query)?;
-    let mut rec = StreamRecorder {
-        sidecar: c.sidecar,
-        failed: Vec::new(),
-        latencies: Vec::new(),
-        write_error: None,
-        place: Box::new(|frame| {
-            (
-                inputs[frame].output(&c.output, ext),
-                inputs[frame].path.clone(),
-            )
-        }),
-    };
+    let mut rec = StreamRecorder::new(c.sidecar, |frame| {
+        (
+            inputs[frame].output(&c.output, ext),
+            inputs[frame].path.clone(),
+        )
+    });
     let load = |i: usize| {
         let p = inputs[i].path.clone();
         async move { tokio::fs::read(p).await.map(Bytes::from) }
@@ -1045,7 +1039,18 @@ struct StreamRecorder<'a> {
     place: Box<dyn Fn(usize) -> (PathBuf, PathBuf) + 'a>,
 }
 
-impl StreamRecorder<'_> {
+impl<'a> StreamRecorder<'a> {
+    /// A recorder writing each answer where `place` says (with a JSON sidecar when asked).
+    fn new(sidecar: bool, place: impl Fn(usize) -> (PathBuf, PathBuf) + 'a) -> Self {
+        StreamRecorder {
+            sidecar,
+            failed: Vec::new(),
+            latencies: Vec::new(),
+            write_error: None,
+            place: Box::new(place),
+        }
+    }
+
     fn event(&mut self, event: StreamEvent) {
         match event {
             StreamEvent::Answered {
@@ -1115,21 +1120,15 @@ async fn stream_feed(
         max_frames: c.frames,
         max_pixels: crate::codec::DecodeLimits::default().max_pixels,
     };
-    let mut rec = StreamRecorder {
-        sidecar: c.sidecar,
-        failed: Vec::new(),
-        latencies: Vec::new(),
-        write_error: None,
-        place: Box::new(|frame| {
-            (
-                c.output.join(format!("{frame:06}.{ext}")),
-                PathBuf::from(format!(
-                    "{}#{frame}",
-                    crate::source::redact_credentials(url)
-                )),
-            )
-        }),
-    };
+    let mut rec = StreamRecorder::new(c.sidecar, |frame| {
+        (
+            c.output.join(format!("{frame:06}.{ext}")),
+            PathBuf::from(format!(
+                "{}#{frame}",
+                crate::source::redact_credentials(url)
+            )),
+        )
+    });
     let report = client
         .stream_feed(&feed, &opts, |event| rec.event(event))
         .await
