@@ -198,7 +198,8 @@ async fn view(
     // The frame already there goes out at once.
     latest.mark_changed();
     let mut live = Liveness::start(state.conn_limits().idle_timeout).await;
-    let mut last_sent: Option<(u64, u64)> = None;
+    // The `seq` of the last frame sent.
+    let mut last_sent: Option<u64> = None;
     loop {
         tokio::select! {
             () = &mut draining => {
@@ -220,14 +221,14 @@ async fn view(
                     break;
                 }
                 let Some(p) = latest.borrow_and_update().clone() else { continue };
-                if last_sent.is_some_and(|(_, seq)| seq >= p.seq) {
+                if last_sent.is_some_and(|seq| seq >= p.seq) {
                     continue;
                 }
-                let skipped = last_sent.map_or(0, |(_, seq)| p.seq - seq - 1);
+                let skipped = last_sent.map_or(0, |seq| p.seq - seq - 1);
                 if send_frame(&mut socket, &services, &source, &p, format, skipped).await.is_err() {
                     break;
                 }
-                last_sent = Some((p.frame, p.seq));
+                last_sent = Some(p.seq);
             }
         }
     }
