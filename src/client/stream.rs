@@ -509,10 +509,14 @@ impl Client {
             )));
         }
         let started = Instant::now();
-        let mut decoder = crate::source::ffmpeg::sniff(&feed.ffmpeg, &feed.input)
-            .await
-            .and_then(|sniffed| Decoder::spawn(&feed.ffmpeg, &feed.input, feed.max_pixels, sniffed))
-            .map_err(|e| ClientError::Config(e.to_string()))?;
+        let mut decoder = match crate::source::ffmpeg::require(&feed.ffmpeg) {
+            Ok(()) => {
+                let sniffed = crate::source::ffmpeg::sniff(&feed.input).await;
+                Decoder::spawn(&feed.ffmpeg, &feed.input, feed.max_pixels, sniffed)
+            }
+            Err(e) => Err(e),
+        }
+        .map_err(|e| ClientError::Config(e.to_string()))?;
         let (ws, url) = self.open_stream(opts).await?;
         let (mut sink, mut source) = ws.split();
         let lost = |detail: String| ClientError::Protocol {

@@ -96,22 +96,14 @@ fn udp_listen_addr(url: &str) -> Option<SocketAddr> {
 /// port cannot be bound here (ffmpeg then opens the URL as it is). The socket is closed before
 /// this returns, for ffmpeg to bind; the datagrams of that moment are lost, as a live feed
 /// allows. Waits as long as no datagram comes (a feed that has not started): callers race it
-/// with their shutdown. A missing `ffmpeg` fails at once, before any waiting, so that it is
-/// reported whether or not the feed has started.
-pub async fn sniff(ffmpeg: &Path, input: &FeedInput) -> Result<Option<Sniffed>, FeedError> {
-    require(ffmpeg)?;
-    let Some(addr) = udp_listen_addr(&input.url) else {
-        return Ok(None);
-    };
-    let Ok(socket) = tokio::net::UdpSocket::bind(addr).await else {
-        return Ok(None);
-    };
+/// with their shutdown, and check [`require`] first, so that a missing ffmpeg is reported
+/// whether or not the feed has started.
+pub async fn sniff(input: &FeedInput) -> Option<Sniffed> {
+    let addr = udp_listen_addr(&input.url)?;
+    let socket = tokio::net::UdpSocket::bind(addr).await.ok()?;
     let mut buf = vec![0u8; 65_536];
-    Ok(socket
-        .recv(&mut buf)
-        .await
-        .ok()
-        .map(|n| sniff_datagram(&buf[..n])))
+    let n = socket.recv(&mut buf).await.ok()?;
+    Some(sniff_datagram(&buf[..n]))
 }
 
 /// [`FeedError::NotInstalled`] unless `ffmpeg` names an existing file.
@@ -145,6 +137,19 @@ pub struct FeedInput {
     /// Scale frames to this width (height keeps the aspect ratio, rounded to even) before
     /// they reach the pipe: a 4K camera need not cost 4K of memory and CPU per frame.
     pub width: Option<u32>,
+}
+
+impl FeedInput {
+    /// What ffmpeg cannot be asked for: a loop of a live feed.
+    pub fn check(&self) -> Result<(), FeedError> {
+        if self.looped && InputKind::of(&self.url).is_live() {
+            return Err(FeedError::Input(format!(
+                "'{}': loop=true is for files, not live feeds",
+                super::redact_credentials(&self.url)
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The kind of input a URL names, which decides ffmpeg's input options.
@@ -318,6 +323,7 @@ impl Decoder {
         max_pixels: u64,
         sniffed: Option<Sniffed>,
     ) -> Result<Decoder, FeedError> {
+        input.check()?;
         let rtp = match (InputKind::of(&input.url), sniffed) {
             (InputKind::Udp | InputKind::Rtp, Some(Sniffed::Rtp { payload_type })) => {
                 Some(payload_type)
@@ -337,12 +343,6 @@ impl Decoder {
             }
             None => None,
         };
-        if input.looped && InputKind::of(&input.url).is_live() {
-            return Err(FeedError::Input(format!(
-                "'{}': loop=true is for files, not live feeds",
-                input.url
-            )));
-        }
         let mut cmd = Command::new(ffmpeg);
         cmd.args(ffmpeg_args(input, sdp.as_deref()))
             .stdin(Stdio::null())
@@ -719,7 +719,7 @@ mod tests {
             looped: false,
             width: None,
         };
-        let sniffing = tokio::spawn(async move { sniff(Path::new("ffmpeg"), &input).await });
+        let sniffing = tokio::spawn(async move { sniff(&input).await });
         let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         let rtp = [0x80u8, 96, 0, 1, 0, 0, 0, 0, 0, 0, 0, 1, 0x67];
         // Until the sniffer has bound, datagrams are lost: send until it answers.
@@ -730,7 +730,7 @@ mod tests {
                 break sniffing.await.unwrap();
             }
         };
-        assert_eq!(got.unwrap(), Some(Sniffed::Rtp { payload_type: 96 }));
+        assert_eq!(got, Some(Sniffed::Rtp { payload_type: 96 }));
         std::net::UdpSocket::bind(("0.0.0.0", port)).expect("the port is free again");
     }
 
@@ -746,10 +746,8 @@ mod tests {
             .expect("no such program");
         assert!(matches!(e, FeedError::NotInstalled { .. }));
         assert!(e.to_string().contains("not installed"), "{e}");
-        // Before waiting for the feed's first datagram, too.
-        let e = sniff(Path::new("/nonexistent/ffmpeg"), &input)
-            .await
-            .expect_err("no such program");
+        // Checked on its own, before waiting for a feed's first datagram.
+        let e = require(Path::new("/nonexistent/ffmpeg")).expect_err("no such program");
         assert!(matches!(e, FeedError::NotInstalled { .. }));
         assert!(installed(Path::new("sh")) && !installed(Path::new("no-such-program-here")));
         let looped_live = FeedInput {

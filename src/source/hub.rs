@@ -273,17 +273,13 @@ impl Source {
         }
     }
 
-    fn method(&self) -> Method {
-        self.spec.method.unwrap_or(Method::Fusion)
-    }
-
     pub fn status(&self) -> SourceStatus {
         let s = self.status.lock().expect("not poisoned");
         SourceStatus {
             name: self.spec.name.clone(),
             url: self.spec.display_url(),
             mode: self.spec.mode,
-            method: self.method(),
+            method: self.spec.method(),
             model: self.spec.model.clone(),
             state: s.state,
             state_for_s: s.since.elapsed().as_secs_f64(),
@@ -455,7 +451,7 @@ async fn supervise(src: Arc<Source>, settings: HubSettings, stop: CancellationTo
                     src.set_state(SourceState::Connecting, None);
                 }
                 tokio::select! {
-                    s = ffmpeg::sniff(&settings.ffmpeg, &src.spec.input) => s,
+                    s = ffmpeg::sniff(&src.spec.input) => Ok(s),
                     () = stop.cancelled() => break,
                 }
             }
@@ -576,7 +572,7 @@ enum Work {
 impl Work {
     fn of(spec: &SourceSpec) -> Work {
         let params = EnhanceParams {
-            method: spec.method.unwrap_or(Method::Fusion),
+            method: spec.method(),
             ..EnhanceParams::default()
         };
         match spec.mode {

@@ -28,8 +28,11 @@ pub use hub::{HubSettings, SourceHub, SourceState, SourceStatus};
     serde::Serialize,
     serde::Deserialize,
     utoipa::ToSchema,
+    strum::EnumString,
+    strum::IntoStaticStr,
 )]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
 pub enum SourceMode {
     /// Depth, as `POST /depth` (viewers get it as an inferno colour map).
     #[default]
@@ -40,10 +43,7 @@ pub enum SourceMode {
 
 impl SourceMode {
     pub fn name(self) -> &'static str {
-        match self {
-            SourceMode::Depth => "depth",
-            SourceMode::Enhance => "enhance",
-        }
+        self.into()
     }
 }
 
@@ -127,13 +127,7 @@ impl SourceSpec {
         for (k, v) in opts {
             let bad = |what: &str| format!("source '{name}': {k}={v}: {what}");
             match k {
-                "mode" => {
-                    spec.mode = match v {
-                        "depth" => SourceMode::Depth,
-                        "enhance" => SourceMode::Enhance,
-                        _ => return Err(bad("expected depth or enhance")),
-                    }
-                }
+                "mode" => spec.mode = v.parse().map_err(|_| bad("expected depth or enhance"))?,
                 "fps" => {
                     let f: f64 = v.parse().map_err(|_| bad("not a number"))?;
                     if !(f.is_finite() && f > 0.0 && f <= 1000.0) {
@@ -180,12 +174,16 @@ impl SourceSpec {
                 "source '{name}': model= is an option of mode=depth"
             ));
         }
-        if spec.input.looped && ffmpeg::InputKind::of(&spec.input.url).is_live() {
-            return Err(format!(
-                "source '{name}': loop=true is for files, not live feeds"
-            ));
-        }
+        spec.input
+            .check()
+            .map_err(|e| format!("source '{name}': {e}"))?;
         Ok(spec)
+    }
+
+    /// The enhancement method (`mode=enhance`) or pre-enhancement (`mode=depth`): `fusion`
+    /// unless `method=` says otherwise.
+    pub fn method(&self) -> Method {
+        self.method.unwrap_or(Method::Fusion)
     }
 
     /// The URL with any `user:password@` replaced, for logs and `/sources`.
