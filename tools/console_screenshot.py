@@ -8,7 +8,8 @@ Needs target/release/aquadepth, chromium and chromium-driver, and ../shared/data
 """
 import json, subprocess, time, urllib.request, base64, os, sys, shutil
 ROOT=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-D=os.path.join(ROOT,'..','shared','data','flsea-dev'); FR=sys.argv[1] if len(sys.argv)>1 else '0005'
+# chromedriver refuses upload paths that are not canonical (no '..').
+D=os.path.realpath(os.path.join(ROOT,'..','shared','data','flsea-dev')); FR=sys.argv[1] if len(sys.argv)>1 else '0005'
 srv=subprocess.Popen([os.path.join(ROOT,'target','release','aquadepth'),'serve','--addr','127.0.0.1:18181'],stdout=subprocess.DEVNULL,stderr=subprocess.DEVNULL)
 drv=subprocess.Popen(['chromedriver','--port=9516'],stdout=subprocess.DEVNULL,stderr=subprocess.DEVNULL)
 time.sleep(2)
